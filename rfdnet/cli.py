@@ -1,0 +1,124 @@
+"""The `rfdnet` command. Each subcommand parses its flags here and calls one library function.
+
+Errors a user can act on (`InputError`, bad flags) print one line and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from rfdnet.errors import InputError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, not argparse's usage block
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _fractions(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected three numbers like 0.8,0.1,0.1, got {text!r}") from None
+    if len(parts) != 3 or min(parts) < 0 or abs(sum(parts) - 1.0) > 1e-6:
+        raise argparse.ArgumentTypeError(f"expected three fractions >= 0 that sum to 1, got {text!r}")
+    return parts  # type: ignore[return-value]
+
+
+def _unit_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1], got {value}")
+    return value
+
+
+def _cmd_synth(args: argparse.Namespace) -> None:
+    from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
+
+    config = SynthConfig(
+        num_scenes=args.scenes,
+        seed=args.seed,
+        num_points=args.points,
+        split_fractions=args.split_fractions,
+        shape_library=args.shape_library,
+        cad_fraction=args.cad_fraction,
+    )
+    generate_dataset(Path(args.out), config, workers=args.workers)
+
+
+def _cmd_show(args: argparse.Namespace) -> None:
+    from rfdnet.data.scene import load_scene
+    from rfdnet.viz.render import render_scene
+
+    scene = load_scene(args.scene)
+    render_scene(scene, Path(args.out), title=Path(args.scene).stem)
+    print(f"wrote {args.out}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("synth", help="generate a synthetic dataset of scanned procedural rooms")
+    p.add_argument("--out", required=True, help="dataset root to write (resumes if it exists)")
+    p.add_argument("--scenes", type=_positive_int, required=True, help="number of scenes")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed; same seed, same bytes")
+    p.add_argument("--points", type=_positive_int, default=80_000, help="points per scan (default 80000)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
+    p.add_argument("--split-fractions", type=_fractions, default=(0.8, 0.1, 0.1),
+                   help="train,val,test fractions (default 0.8,0.1,0.1)")
+    p.add_argument("--shape-library", default=None, help="a library from `rfdnet shapes import`")
+    p.add_argument("--cad-fraction", type=_unit_float, default=0.5,
+                   help="fraction of objects drawn from --shape-library (default 0.5)")
+    p.set_defaults(func=_cmd_synth)
+
+    p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")
+    p.add_argument("scene", help="scenes/<id>.npz")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.set_defaults(func=_cmd_show)
+
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except InputError as exc:
+        print(f"rfdnet {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rfdnet: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
