@@ -1,0 +1,85 @@
+"""PNG renders of scenes: points coloured by instance, boxes coloured by class (matplotlib, headless)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
+from rfdnet.data.scene import Scene  # noqa: E402
+from rfdnet.fileio import atomic_path  # noqa: E402
+from rfdnet.geometry.boxes import BOX_EDGES, box_corners  # noqa: E402
+
+BACKGROUND_COLOR = np.array([0.72, 0.72, 0.72])
+MAX_RENDER_POINTS = 40_000  # matplotlib's 3D scatter gets slow past this; the look does not change
+
+
+def instance_colors(instance_ids: np.ndarray, box_classes: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Per-point RGB: each instance a shade of its class colour, background grey.
+
+    instance_ids: (N,) int, -1 background; box_classes: (K,) -> (N, 3) float in [0, 1].
+    """
+    rng = np.random.default_rng(seed)
+    shades = CLASS_COLORS[np.clip(box_classes, 0, None)] * rng.uniform(0.6, 1.15, size=(len(box_classes), 1))
+    palette = np.vstack([np.clip(shades, 0, 1), BACKGROUND_COLOR[None]])
+    return palette[np.where(instance_ids >= 0, instance_ids, len(box_classes))]
+
+
+def _draw_boxes(ax, boxes: np.ndarray, classes: np.ndarray, dims: tuple[int, ...]) -> None:
+    for corners, cls in zip(box_corners(boxes), classes):
+        color = CLASS_COLORS[cls] if cls >= 0 else BACKGROUND_COLOR
+        for i, j in BOX_EDGES:
+            ax.plot(*[corners[[i, j], d] for d in dims], color=color, linewidth=1.2)
+
+
+def render_scene(
+    scene: Scene,
+    out: str | os.PathLike,
+    title: str = "",
+    pred_boxes: np.ndarray | None = None,
+    pred_classes: np.ndarray | None = None,
+) -> None:
+    """Write a two-panel PNG (oblique 3D view, top view) of `scene` with its ground-truth boxes.
+
+    pred_boxes: optional (P, 7) predictions drawn dashed on the top view, pred_classes: (P,).
+    """
+    rng = np.random.default_rng(0)
+    keep = rng.permutation(len(scene.points))[:MAX_RENDER_POINTS]
+    pts, colors = scene.points[keep], instance_colors(scene.instance_ids, scene.box_classes)[keep]
+
+    fig = plt.figure(figsize=(14, 6.5), dpi=110)
+    ax3d = fig.add_subplot(1, 2, 1, projection="3d")
+    ax3d.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=colors, s=0.4, linewidths=0, depthshade=False)
+    _draw_boxes(ax3d, scene.boxes, scene.box_classes, (0, 1, 2))
+    lo, hi = pts.min(0), pts.max(0)
+    ax3d.set_box_aspect(np.maximum(hi - lo, 1e-3))
+    ax3d.view_init(elev=38, azim=-60)
+    ax3d.set_axis_off()
+
+    ax2d = fig.add_subplot(1, 2, 2)
+    order = np.argsort(pts[:, 2])  # draw high points last, as seen from above
+    ax2d.scatter(pts[order, 0], pts[order, 1], c=colors[order], s=0.6, linewidths=0)
+    _draw_boxes(ax2d, scene.boxes, scene.box_classes, (0, 1))
+    if pred_boxes is not None and len(pred_boxes):
+        for corners, cls in zip(box_corners(pred_boxes), pred_classes):
+            ring = corners[[0, 1, 2, 3, 0]]
+            ax2d.plot(ring[:, 0], ring[:, 1], "--", color=CLASS_COLORS[cls], linewidth=1.0)
+    ax2d.set_aspect("equal")
+    ax2d.set_xlabel("x (m)")
+    ax2d.set_ylabel("y (m)")
+
+    present = sorted(set(int(c) for c in scene.box_classes))
+    handles = [plt.Line2D([], [], color=CLASS_COLORS[c], linewidth=3, label=CLASS_NAMES[c]) for c in present]
+    if handles:
+        ax2d.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
+    fig.suptitle(title or f"{len(scene.points)} points, {scene.num_objects} objects")
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
