@@ -1,0 +1,121 @@
+"""Multi-resolution iso-surface extraction (MISE, Occupancy Networks) and marching cubes.
+
+Occupancy is queried on a grid over the padded canonical cube [-0.55, 0.55]^3. MISE evaluates a
+coarse grid, then refines only cells whose corners disagree about the iso-level; elsewhere values
+are trilinearly upsampled. `dense_grid` evaluates every point and is the reference MISE is tested
+against. All objects of a scene go through the occupancy function together, so a decoder sees big
+batches.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import trimesh
+from skimage.measure import marching_cubes
+
+from rfdnet.data.shape_sampling import QUERY_BOUND
+
+# fn(points (Q, 3) canonical, object_index (Q,) int64) -> (Q,) occupancy logits
+OccupancyFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def _grid_coords(index: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Integer grid indices (..., 3) at `resolution` cells -> canonical coordinates."""
+    return index.to(torch.float32) * (2 * QUERY_BOUND / resolution) - QUERY_BOUND
+
+
+def _evaluate(fn: OccupancyFn, index: torch.Tensor, objects: torch.Tensor, resolution: int, chunk: int) -> torch.Tensor:
+    """fn at grid points. index: (Q, 3) int64, objects: (Q,) int64 -> (Q,) float32 logits."""
+    out = torch.empty(len(index), dtype=torch.float32)
+    for start in range(0, len(index), chunk):
+        sl = slice(start, start + chunk)
+        out[sl] = fn(_grid_coords(index[sl], resolution), objects[sl]).float().cpu()
+    return out
+
+
+def dense_grid(fn: OccupancyFn, num_objects: int, resolution: int = 128, chunk: int = 262_144) -> tuple[torch.Tensor, int]:
+    """Evaluate every grid point. -> (logits (num_objects, R+1, R+1, R+1), number of queries)."""
+    axis = torch.arange(resolution + 1)
+    index = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    n = len(index)
+    objects = torch.arange(num_objects).repeat_interleave(n)
+    values = _evaluate(fn, index.repeat(num_objects, 1), objects, resolution, chunk)
+    return values.reshape(num_objects, resolution + 1, resolution + 1, resolution + 1), n * num_objects
+
+
+def _active_cells(values: torch.Tensor, level: float) -> torch.Tensor:
+    """Cells whose 8 corners do not all agree about `level`.
+
+    values: (B, n+1, n+1, n+1) -> (B, n, n, n) bool.
+    """
+    inside = (values > level).float().unsqueeze(1)
+    corners_inside = F.avg_pool3d(inside, kernel_size=2, stride=1)
+    mixed = (corners_inside > 0) & (corners_inside < 1)
+    return mixed.squeeze(1)
+
+
+def mise_grid(
+    fn: OccupancyFn,
+    num_objects: int,
+    resolution0: int = 32,
+    upsampling_steps: int = 2,
+    threshold: float = 0.5,
+    chunk: int = 262_144,
+) -> tuple[torch.Tensor, int]:
+    """MISE: resolution0 * 2**upsampling_steps cells per side, evaluated where the surface is.
+
+    -> (logits (num_objects, R+1, R+1, R+1) with R = resolution0 * 2**upsampling_steps, number of
+    queries evaluated).
+    """
+    level = math.log(threshold / (1 - threshold))
+    values, queries = dense_grid(fn, num_objects, resolution0, chunk)
+    resolution = resolution0
+    for _ in range(upsampling_steps):
+        active = _active_cells(values, level)
+        resolution *= 2
+        values = F.interpolate(values.unsqueeze(1), size=(resolution + 1,) * 3, mode="trilinear", align_corners=True).squeeze(1)
+        # A fine point is needed when any fine cell around it lies in an active coarse cell.
+        fine_cells = F.interpolate(active.float().unsqueeze(1), scale_factor=2, mode="nearest")
+        need = F.max_pool3d(fine_cells, kernel_size=2, stride=1, padding=1).squeeze(1) > 0
+        # Points already known from the coarser grid (even indices) keep their exact values.
+        need[:, ::2, ::2, ::2] = False
+        where = need.nonzero()
+        if len(where):
+            values[where[:, 0], where[:, 1], where[:, 2], where[:, 3]] = _evaluate(fn, where[:, 1:], where[:, 0], resolution, chunk)
+        queries += len(where)
+    return values, queries
+
+
+def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> trimesh.Trimesh:
+    """Marching cubes on one logit grid (R+1, R+1, R+1) over [-0.55, 0.55]^3 -> canonical mesh.
+
+    The grid is padded with 'outside' so that surfaces reaching the border close; an empty or full
+    grid gives an empty mesh.
+    """
+    values = np.asarray(values, dtype=np.float32)
+    level = math.log(threshold / (1 - threshold))
+    resolution = values.shape[0] - 1
+    padded = np.pad(values, 1, constant_values=level - 1e3)
+    if not (padded.max() > level > padded.min()):
+        return trimesh.Trimesh()
+    verts, faces, _, _ = marching_cubes(padded, level=level)
+    verts = (verts - 1) * (2 * QUERY_BOUND / resolution) - QUERY_BOUND
+    # skimage orients faces for increasing values outward; occupancy grows inward, so flip.
+    return trimesh.Trimesh(verts, faces[:, ::-1], process=True)
+
+
+def extract_meshes(
+    fn: OccupancyFn,
+    num_objects: int,
+    resolution0: int = 32,
+    upsampling_steps: int = 2,
+    threshold: float = 0.5,
+) -> tuple[list[trimesh.Trimesh], int]:
+    """Canonical-frame meshes of `num_objects` occupancy fields via MISE; -> (meshes, queries)."""
+    values, queries = mise_grid(fn, num_objects, resolution0, upsampling_steps, threshold)
+    return [grid_to_mesh(v, threshold) for v in values.numpy()], queries

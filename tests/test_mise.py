@@ -1,0 +1,58 @@
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from rfdnet.eval.completion import mesh_iou
+from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh, mise_grid
+
+
+def _spheres(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+    """Analytic occupancy logits: object i is a sphere of radius 0.2 + 0.1 i, off-centre."""
+    radius = 0.2 + 0.1 * objects.float()
+    centre = torch.tensor([0.05, -0.03, 0.02])
+    return 40.0 * (radius - torch.linalg.norm(points - centre, dim=1))
+
+
+def _box_and_bar(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+    """A box with a thin bar (2.5 grid cells at 32^3 wide) on top: MISE must not lose the bar."""
+    body = torch.all(points.abs() < torch.tensor([0.4, 0.3, 0.2]), dim=1)
+    bar = (points[:, 0].abs() < 0.035) & (points[:, 1].abs() < 0.3) & (points[:, 2] > 0.2) & (points[:, 2] < 0.45)
+    return torch.where(body | bar, 5.0, -5.0)
+
+
+@pytest.mark.parametrize("fn", [_spheres, _box_and_bar])
+def test_mise_matches_dense_with_far_fewer_queries(fn):
+    mise, mise_queries = mise_grid(fn, num_objects=2, resolution0=32, upsampling_steps=2)
+    dense, dense_queries = dense_grid(fn, num_objects=2, resolution=128)
+    assert mise.shape == dense.shape == (2, 129, 129, 129)
+    assert dense_queries >= 10 * mise_queries
+    for i in range(2):
+        a, b = grid_to_mesh(mise[i].numpy()), grid_to_mesh(dense[i].numpy())
+        assert a.is_watertight and b.is_watertight
+        assert mesh_iou(a, b, voxel_size=0.01) >= 0.99
+
+
+def test_extracted_sphere_has_the_right_volume():
+    meshes, _ = extract_meshes(_spheres, num_objects=1)
+    assert meshes[0].is_watertight
+    assert meshes[0].volume == pytest.approx(4 / 3 * np.pi * 0.2**3, rel=0.02)
+    assert np.allclose(meshes[0].centroid, [0.05, -0.03, 0.02], atol=5e-3)
+
+
+def test_empty_field_gives_empty_mesh():
+    meshes, _ = extract_meshes(lambda p, o: torch.full((len(p),), -3.0), num_objects=1)
+    assert meshes[0].is_empty
+
+
+def test_mesh_iou_of_cubes_offset_by_half_a_side_is_one_third():
+    a = trimesh.creation.box((1.0, 1.0, 1.0))
+    b = trimesh.creation.box((1.0, 1.0, 1.0))
+    b.apply_translation([0.5, 0.0, 0.0])
+    # A voxel of 4.7 cm shifts each face by at most one voxel: IoU within a few percent of 1/3.
+    assert mesh_iou(a, b) == pytest.approx(1 / 3, abs=0.03)
+    assert mesh_iou(a, b) == pytest.approx(mesh_iou(b, a), abs=1e-9)
+    assert mesh_iou(a, a) == pytest.approx(1.0)
+    far = trimesh.creation.box((1.0, 1.0, 1.0))
+    far.apply_translation([3.0, 0.0, 0.0])
+    assert mesh_iou(a, far) == 0.0
