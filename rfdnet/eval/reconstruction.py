@@ -1,0 +1,77 @@
+"""Single-object reconstruction metrics (paper Table 3), in the object's canonical frame.
+
+- voxel IoU of the predicted and ground-truth solids on grids of 16^3, 32^3 and 64^3 over the unit
+  box [-0.5, 0.5]^3;
+- occupancy IoU on the stored occupancy samples of the ground-truth shape;
+- Chamfer-L1 and F-score between surface samples, measured in the object's own metric frame
+  (canonical points scaled by the box size) and expressed relative to the box diagonal, so that
+  large and small objects count alike; F-score thresholds are 1% and 2% of the diagonal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import trimesh
+from scipy.spatial import cKDTree
+
+from rfdnet.data.shape_sampling import surface_points
+from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
+
+VOXEL_RESOLUTIONS = (16, 32, 64)
+FSCORE_THRESHOLDS = (0.01, 0.02)  # fractions of the box diagonal
+
+
+def voxel_iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh, resolution: int) -> float:
+    """IoU of two canonical-frame solids voxelised at `resolution`^3 over [-0.5, 0.5]^3."""
+    centers = voxel_centers(np.full(3, -0.5), np.full(3, 0.5), 1.0 / resolution)
+    a, b = solid_occupancy(pred, centers), solid_occupancy(gt, centers)
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 0.0
+
+
+def occupancy_iou(pred_occupancy: np.ndarray, gt_occupancy: np.ndarray) -> float:
+    """IoU of two boolean occupancy vectors over the same query points. (M,), (M,) -> float."""
+    pred, gt = np.asarray(pred_occupancy, bool), np.asarray(gt_occupancy, bool)
+    union = np.count_nonzero(pred | gt)
+    return float(np.count_nonzero(pred & gt) / union) if union else 1.0
+
+
+def chamfer_and_fscore(
+    pred_surface: np.ndarray, gt_surface: np.ndarray, size: np.ndarray
+) -> tuple[float, dict[float, float]]:
+    """Chamfer-L1 and F-scores of two canonical surface samplings of one object.
+
+    pred_surface: (P, 3), gt_surface: (G, 3) canonical; size: (3,) box lengths in metres.
+    Returns (chamfer / diagonal, {threshold_fraction: F-score}).
+    """
+    size = np.asarray(size, dtype=np.float64)
+    diagonal = float(np.linalg.norm(size))
+    if len(pred_surface) == 0:
+        return 1.0, {t: 0.0 for t in FSCORE_THRESHOLDS}
+    pred, gt = pred_surface * size / diagonal, gt_surface * size / diagonal
+    to_gt, _ = cKDTree(gt).query(pred)
+    to_pred, _ = cKDTree(pred).query(gt)
+    chamfer = 0.5 * (to_gt.mean() + to_pred.mean())
+    fscores = {}
+    for t in FSCORE_THRESHOLDS:
+        precision, recall = np.mean(to_gt < t), np.mean(to_pred < t)
+        fscores[t] = float(2 * precision * recall / (precision + recall)) if precision + recall > 0 else 0.0
+    return float(chamfer), fscores
+
+
+def reconstruction_metrics(
+    pred: trimesh.Trimesh,
+    gt: trimesh.Trimesh,
+    size: np.ndarray,
+    gt_surface: np.ndarray,
+    rng: np.random.Generator,
+    num_surface: int = 10_000,
+) -> dict[str, float]:
+    """All Table-3 metrics of one object; meshes in the canonical frame, size (3,) metres."""
+    metrics = {f"iou_{r}": voxel_iou(pred, gt, r) for r in VOXEL_RESOLUTIONS}
+    pred_surface = surface_points(pred, num_surface, rng) if not pred.is_empty else np.zeros((0, 3))
+    chamfer, fscores = chamfer_and_fscore(pred_surface, gt_surface, size)
+    metrics["chamfer_l1"] = chamfer
+    for t, f in fscores.items():
+        metrics[f"fscore@{t:g}"] = f
+    return metrics
