@@ -56,3 +56,21 @@ def test_mesh_iou_of_cubes_offset_by_half_a_side_is_one_third():
     far = trimesh.creation.box((1.0, 1.0, 1.0))
     far.apply_translation([3.0, 0.0, 0.0])
     assert mesh_iou(a, far) == 0.0
+
+
+def test_completion_map_matches_by_mesh_iou():
+    from rfdnet.eval.completion import evaluate_completion
+
+    def cube(x, size=1.0):
+        mesh = trimesh.creation.box((size, size, size))
+        mesh.apply_translation([x, 0, 0])
+        return mesh
+
+    gts = [{"meshes": [cube(0.0), cube(3.0)], "classes": [1, 1]}]
+    # A good mesh (IoU 1), one at IoU 1/3 (counts at 0.25 only), and a false positive far away.
+    preds = [{"meshes": [cube(0.0), cube(3.5), cube(9.0)], "classes": [1, 1, 1], "scores": [0.9, 0.8, 0.7]}]
+    result = evaluate_completion(preds, gts)
+    assert result[0.25]["AR"]["chair"] == 1.0
+    assert result[0.5]["AR"]["chair"] == 0.5
+    assert result[0.25]["mAP"] == 1.0  # both GTs found before the false positive
+    assert result[0.5]["mAP"] == pytest.approx(6 / 11)  # VOC07: precision 1 up to recall 0.5

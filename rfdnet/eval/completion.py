@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
+from rfdnet.eval.ap import evaluate_instances
 from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
 
 COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of RfD-Net's completion evaluation
@@ -28,3 +29,31 @@ def mesh_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, voxel_size: float
     a, b = solid_occupancy(mesh_a, centers), solid_occupancy(mesh_b, centers)
     union = np.count_nonzero(a | b)
     return float(np.count_nonzero(a & b) / union) if union else 0.0
+
+
+def evaluate_completion(
+    predictions: list[dict],
+    ground_truths: list[dict],
+    iou_thresholds: tuple[float, ...] = (0.25, 0.5),
+    ap_mode: str = "voc07",
+    voxel_size: float = COMPLETION_VOXEL_SIZE,
+) -> dict[float, dict]:
+    """Semantic instance completion mAP: detections matched to ground truth by mesh IoU.
+
+    predictions: per scene {"meshes": [trimesh in the scene frame], "classes": (P,), "scores": (P,)};
+    ground_truths: per scene {"meshes": [...], "classes": (G,)}. Same matching and AP as detection
+    (rfdnet.eval.ap): each prediction takes its best same-class ground-truth mesh by IoU.
+    -> {threshold: {"mAP", "AP", "AR"}}.
+    """
+    def overlap(scene: int, pred_idx: np.ndarray, gt_idx: np.ndarray) -> np.ndarray:
+        pred_meshes, gt_meshes = predictions[scene]["meshes"], ground_truths[scene]["meshes"]
+        return np.array([[mesh_iou(pred_meshes[p], gt_meshes[g], voxel_size) for g in gt_idx] for p in pred_idx]).reshape(len(pred_idx), len(gt_idx))
+
+    return evaluate_instances(
+        [np.asarray(p["classes"], dtype=np.int64) for p in predictions],
+        [np.asarray(p["scores"], dtype=np.float64) for p in predictions],
+        [np.asarray(g["classes"], dtype=np.int64) for g in ground_truths],
+        overlap,
+        iou_thresholds,
+        ap_mode,
+    )
