@@ -1,0 +1,200 @@
+"""A self-contained, offline HTML viewer of a reconstructed scene (plotly, its JS embedded).
+
+One file that opens without a network: the scan as grey points shaded by height, each object's mesh
+and box wireframe in its class colour. The legend toggles points, and meshes and boxes per class;
+buttons switch whole layers. A status line at the top says what was drawn, or the script error that
+stopped it (tests read it from headless Chromium).
+"""
+
+from __future__ import annotations
+
+import html
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import plotly.graph_objects as go
+
+from rfdnet.classes import CLASS_COLORS
+from rfdnet.fileio import write_text
+from rfdnet.geometry.boxes import BOX_EDGES, box_corners
+from rfdnet.viz.export import PlacedObject, placed_object, subsample
+
+MAX_VIEWER_POINTS = 60_000  # WebGL scatter stays smooth in a browser; the page stays a few MB
+_POINT_SCALE = [[0.0, "#6b6b6b"], [1.0, "#d4d4d4"]]  # dark floor, light top: meshes stand out
+
+
+def _rgb(class_id: int) -> str:
+    r, g, b = np.round(CLASS_COLORS[class_id] * 255).astype(int)
+    return f"rgb({r},{g},{b})"
+
+
+def _label(k: int, obj: PlacedObject) -> str:
+    return f"#{k:02d} {obj.class_name} {obj.score:.2f}"
+
+
+def _points_trace(points: np.ndarray) -> go.Scatter3d:
+    return go.Scatter3d(
+        x=points[:, 0], y=points[:, 1], z=points[:, 2], mode="markers", name="points", legendgroup="points",
+        marker={"size": 1.2, "color": points[:, 2], "colorscale": _POINT_SCALE, "showscale": False},
+        opacity=0.35, hoverinfo="skip", legendrank=1,
+    )
+
+
+def _mesh_trace(k: int, obj: PlacedObject, first_of_class: bool) -> go.Mesh3d:
+    v, f = obj.mesh.vertices.astype(np.float32), obj.mesh.faces.astype(np.int32)
+    return go.Mesh3d(
+        x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+        name=f"mesh: {obj.class_name}", legendgroup=f"mesh: {obj.class_name}", showlegend=first_of_class,
+        color=_rgb(obj.class_id), flatshading=False, hovertext=_label(k, obj), hoverinfo="text",
+        legendrank=100 + obj.class_id,
+        lighting={"ambient": 0.45, "diffuse": 0.8, "specular": 0.1, "roughness": 0.8},
+        lightposition={"x": 1000, "y": 500, "z": 3000},
+    )
+
+
+def _box_trace(class_id: int, numbered: list[tuple[int, PlacedObject]]) -> go.Scatter3d:
+    """All boxes of one class as one line trace, segments split by NaN gaps."""
+    corners = box_corners(np.stack([obj.box for _, obj in numbered]))  # (K, 8, 3)
+    segments = corners[:, BOX_EDGES]  # (K, 12, 2, 3)
+    gaps = np.full(segments.shape[:2] + (1, 3), np.nan)
+    xyz = np.concatenate([segments, gaps], axis=2).reshape(-1, 3)
+    text = np.repeat([_label(k, obj) for k, obj in numbered], 12 * 3)
+    name = f"boxes: {numbered[0][1].class_name}"
+    return go.Scatter3d(
+        x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], mode="lines", name=name, legendgroup=name,
+        line={"color": _rgb(class_id), "width": 4}, hovertext=text, hoverinfo="text", legendrank=200 + class_id,
+    )
+
+
+def _layer_buttons(kinds: list[str]) -> list[dict]:
+    """Buttons that show whole layers; kinds[i] is trace i's layer: points, mesh or boxes."""
+    shown = {
+        "everything": {"points", "mesh", "boxes"},
+        "meshes": {"points", "mesh"},
+        "boxes": {"points", "boxes"},
+        "objects only": {"mesh", "boxes"},
+        "points only": {"points"},
+    }
+    return [
+        {"label": label, "method": "restyle", "args": [{"visible": [kind in layers for kind in kinds]}]}
+        for label, layers in shown.items()
+    ]
+
+
+# Runs before plotly.js, so that errors in it are caught too; fills #rfdnet-status.
+_STATUS_HEAD = """<script>
+window.rfdnetErrors = [];
+function rfdnetShowErrors() {
+  var st = document.getElementById('rfdnet-status');
+  if (!st || !window.rfdnetErrors.length) return;
+  st.dataset.state = 'error';
+  st.dataset.errors = window.rfdnetErrors.join(' | ');
+  st.textContent = 'viewer error: ' + st.dataset.errors;
+}
+window.addEventListener('error', function (e) { window.rfdnetErrors.push(String(e.message)); rfdnetShowErrors(); });
+window.addEventListener('unhandledrejection', function (e) {
+  window.rfdnetErrors.push(String(e.reason)); rfdnetShowErrors();
+});
+document.addEventListener('DOMContentLoaded', rfdnetShowErrors);
+</script>"""
+
+# Runs once Plotly.newPlot has resolved. `{plot_id}` is filled in by plotly. The rendered count
+# reads plotly's WebGL scene: one GL mesh object per drawn mesh3d trace.
+_STATUS_AFTER_PLOT = """
+var gd = document.getElementById('{plot_id}');
+var st = document.getElementById('rfdnet-status');
+var scene = gd._fullLayout.scene && gd._fullLayout.scene._scene;
+var drawn = 0;
+if (scene && scene.traces) {
+  for (var uid in scene.traces) {
+    var t = scene.traces[uid];
+    if (t.data && t.data.type === 'mesh3d' && t.mesh) drawn += 1;
+  }
+}
+st.dataset.meshTraces = gd.data.filter(function (t) { return t.type === 'mesh3d'; }).length;
+st.dataset.renderedMeshes = drawn;
+st.dataset.webgl = scene && scene.glplot ? 'yes' : 'no';
+if (!window.rfdnetErrors.length) {
+  st.dataset.state = 'ready';
+  st.textContent = st.dataset.summary
+    + (st.dataset.webgl === 'yes' ? '' : ' (no WebGL in this browser: nothing is drawn)');
+}
+rfdnetShowErrors();
+"""
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<style>
+  body {{ margin: 0; font-family: system-ui, sans-serif; background: #fff; }}
+  header {{ display: flex; gap: 1.5em; align-items: baseline; padding: 6px 12px; border-bottom: 1px solid #ddd; }}
+  h1 {{ font-size: 16px; margin: 0; }}
+  #rfdnet-status {{ font-size: 13px; color: #555; }}
+  #rfdnet-status[data-state="error"] {{ color: #b00; }}
+</style>
+{status_head}
+</head>
+<body>
+<header>
+<h1>{title}</h1>
+<span id="rfdnet-status" data-state="loading" data-summary="{summary}">loading...</span>
+</header>
+{plot}
+</body>
+</html>
+"""
+
+
+def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure, str]:
+    """The plotly figure of write_viewer and its one-line summary. points: (N, 3) scene frame."""
+    points = np.asarray(points, dtype=np.float32)[:, :3]
+    shown = subsample(points, MAX_VIEWER_POINTS)
+    placed = [placed_object(o) for o in objects]
+    traces, kinds = [_points_trace(shown)], ["points"]
+    seen = set()
+    for k, obj in enumerate(placed):
+        if obj.mesh is not None:
+            traces.append(_mesh_trace(k, obj, obj.class_id not in seen))
+            kinds.append("mesh")
+            seen.add(obj.class_id)
+    for class_id in sorted({obj.class_id for obj in placed}):
+        traces.append(_box_trace(class_id, [(k, o) for k, o in enumerate(placed) if o.class_id == class_id]))
+        kinds.append("boxes")
+
+    fig = go.Figure(traces)
+    fig.update_layout(
+        margin={"l": 0, "r": 0, "t": 0, "b": 0},
+        legend={"groupclick": "togglegroup", "itemsizing": "constant", "y": 0.93, "yanchor": "top",
+                "title": {"text": "click to show / hide"}},
+        scene={
+            "aspectmode": "data",
+            "xaxis": {"title": {"text": "x (m)"}}, "yaxis": {"title": {"text": "y (m)"}},
+            "zaxis": {"title": {"text": "z (m)"}},
+            "camera": {"eye": {"x": -1.2, "y": -1.5, "z": 1.1}, "up": {"x": 0, "y": 0, "z": 1}},
+        },
+        updatemenus=[{"type": "buttons", "direction": "right", "x": 0.0, "y": 1.0, "xanchor": "left",
+                      "yanchor": "top", "buttons": _layer_buttons(kinds)}],
+    )
+    num_meshes = kinds.count("mesh")
+    summary = (f"{len(placed)} objects, {num_meshes} meshes; {len(shown):,} of {len(points):,} points shown")
+    return fig, summary
+
+
+def write_viewer(path: str | os.PathLike, points: np.ndarray, objects: Sequence[Any], title: str = "rfdnet") -> None:
+    """Write the viewer HTML of a scene: the scan, and the objects of a prediction.
+
+    points: (N, 3) scene frame, subsampled to MAX_VIEWER_POINTS; objects: as write_detections_json
+    takes them. One mesh trace per object with a mesh, named "mesh: <class>".
+    """
+    fig, summary = viewer_figure(points, objects)
+    plot = fig.to_html(
+        full_html=False, include_plotlyjs=True, post_script=_STATUS_AFTER_PLOT,
+        default_width="100%", default_height="calc(100vh - 40px)",
+        config={"displaylogo": False, "responsive": True},
+    )
+    page = _PAGE.format(title=html.escape(title), status_head=_STATUS_HEAD, summary=html.escape(summary), plot=plot)
+    write_text(path, page)
