@@ -1,0 +1,271 @@
+"""`rfdnet synth`: a dataset root of scanned procedural rooms (DESIGN.md file layout).
+
+Scene i is drawn from its own generator, seeded by (seed, i), so the files do not depend on the
+worker count or on which scenes a resumed run still had to make: the same seed gives the same
+bytes. Each scene writes its shapes first and its scene file last, all atomically; a scene whose
+file exists is done. Besides the contract files, `layouts/<scene_id>.json` records the room, the
+kind and source of every object, and the distractors, for statistics and inspection.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from rfdnet.classes import CLASS_NAMES
+from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
+from rfdnet.data.synth.room import RoomConfig, RoomLayout, generate_layout
+from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
+from rfdnet.data.synth.sources import ObjectShape, ShapeSource
+from rfdnet.errors import InputError
+from rfdnet.fileio import write_text
+
+SOURCE_NAME = "synth"
+
+
+@dataclass
+class SynthConfig:
+    num_scenes: int
+    seed: int = 0
+    num_points: int = 80_000                          # points per scan, as the paper's input
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    shape_library: str | None = None                  # a library from `rfdnet shapes import`
+    cad_fraction: float = 0.5                         # share of objects drawn from shape_library
+    # ScanNet labels only what was scanned: objects with fewer points stay unlabelled background.
+    min_object_fraction: float = 5e-4                 # of num_points; 40 points of 80K
+    room: RoomConfig = field(default_factory=RoomConfig)
+    scanner: ScannerConfig = field(default_factory=ScannerConfig)
+
+
+class MixedSource:
+    """Each object from `library` with probability `cad_fraction`, else from `procedural`."""
+
+    def __init__(self, procedural: ShapeSource, library: ShapeSource, cad_fraction: float):
+        self.procedural, self.library, self.cad_fraction = procedural, library, cad_fraction
+
+    def _pick(self, rng: np.random.Generator) -> ShapeSource:
+        return self.library if rng.random() < self.cad_fraction else self.procedural
+
+    def draw(self, class_id: int, rng: np.random.Generator) -> ObjectShape:
+        return self._pick(rng).draw(class_id, rng)
+
+    def draw_distractor(self, rng: np.random.Generator) -> ObjectShape:
+        return self._pick(rng).draw_distractor(rng)
+
+
+def default_source(config: SynthConfig) -> ShapeSource:
+    """Procedural furniture, mixed with the CAD library of `config.shape_library` when set."""
+    from rfdnet.data.synth.furniture import ProceduralSource
+
+    if config.shape_library is None:
+        return ProceduralSource()
+    from rfdnet.data.shapes.library import LibrarySource
+
+    return MixedSource(ProceduralSource(), LibrarySource(config.shape_library), config.cad_fraction)
+
+
+def scene_id(index: int) -> str:
+    return f"synth_{index:05d}"
+
+
+def scene_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of scene `index`: independent of every other scene and of the split draw."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0, index)))
+
+
+def split_scenes(num_scenes: int, seed: int, fractions: tuple[float, float, float]) -> dict[str, list[str]]:
+    """Scene ids of train / val / test: a seeded shuffle cut by the fractions (rounded)."""
+    order = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))).permutation(num_scenes)
+    cuts = np.round(np.cumsum(fractions) * num_scenes).astype(int)
+    cuts[-1] = num_scenes
+    parts = np.split(order, cuts[:-1])
+    return {name: [scene_id(i) for i in sorted(part)] for name, part in zip(SPLITS, parts)}
+
+
+def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tuple[Scene, list[ObjectShape], dict]:
+    """Furnish, walk and scan room `index`.
+
+    -> the scene, the shape of each labelled object (rows of scene.boxes), and a JSON-ready
+    record of the layout (room, objects with kind and source, distractors).
+    """
+    rng = scene_rng(config.seed, index)
+    layout = generate_layout(source, rng, config.room)
+    targets = np.array([o.box[:3] for o in layout.objects])
+    trajectory = walk_trajectory(layout.is_free, layout.room.bounds, rng, config.scanner, targets)
+    meshes, labels = layout.scan_meshes()
+    points, instances = scan_room(meshes, labels, trajectory, rng, config.num_points, config.scanner)
+
+    labelled = layout.labelled
+    counts = np.bincount(instances[instances >= 0], minlength=len(labelled))
+    keep = counts >= max(1, math.ceil(config.min_object_fraction * config.num_points))
+    remap = np.full(len(labelled) + 1, -1, dtype=np.int32)  # the last entry maps -1 to -1
+    remap[:-1][keep] = np.arange(keep.sum(), dtype=np.int32)
+    instances = remap[instances]
+
+    sid = scene_id(index)
+    kept = [o for o, k in zip(labelled, keep) if k]
+    for o in kept:
+        if o.shape.samples is None:
+            raise ValueError(f"shape source gave a {CLASS_NAMES[o.class_id]} without occupancy samples")
+    classes = np.array([o.class_id for o in kept], dtype=np.int32)
+    scene = Scene(
+        points=points,
+        instance_ids=instances,
+        semantic_ids=np.append(classes, -1)[instances],
+        boxes=np.array([o.box for o in kept]).reshape(-1, 7),
+        box_classes=classes,
+        shape_ids=np.array([f"{sid}_{k:02d}" for k in range(len(kept))], dtype=str),
+    )
+    record = _layout_record(sid, layout, keep, counts, len(trajectory))
+    return scene, [o.shape for o in kept], record
+
+
+def _layout_record(sid: str, layout: RoomLayout, keep: np.ndarray, counts: np.ndarray, views: int) -> dict:
+    def rounded(values) -> list[float]:
+        return [round(float(v), 5) for v in np.ravel(values)]
+
+    objects, unlabelled = [], []
+    for obj, kept, count in zip(layout.labelled, keep, counts):
+        entry = {"class": CLASS_NAMES[obj.class_id], "kind": obj.shape.kind, "source": obj.shape.source,
+                 "box": rounded(obj.box), "points": int(count), "on": obj.support}
+        if kept:
+            entry["shape_id"] = f"{sid}_{len(objects):02d}"
+            objects.append(entry)
+        else:
+            unlabelled.append(entry)
+    room = layout.room
+    return {
+        "scene_id": sid,
+        "room": {
+            "outline": [rounded(p) for p in room.outline],
+            "height": round(room.height, 5),
+            "doorways": [{"edge": d.edge, "start": round(d.start, 5), "end": round(d.end, 5), "top": round(d.top, 5)}
+                         for d in room.doorways],
+        },
+        "views": views,
+        "objects": objects,
+        "unlabelled": unlabelled,  # too few scanned points to count as an object (min_object_fraction)
+        "distractors": [{"kind": o.shape.kind, "source": o.shape.source, "box": rounded(o.box), "on": o.support}
+                        for o in layout.distractors],
+    }
+
+
+def write_scene(root: Path, index: int, config: SynthConfig, source: ShapeSource) -> str:
+    """Generate scene `index` and write its shapes, its layout record, then its scene file."""
+    scene, shapes, record = generate_scene(index, config, source)
+    for shape_id, shape in zip(scene.shape_ids, shapes):
+        save_shape(root, str(shape_id), shape.samples, shape.mesh)
+    sid = record["scene_id"]
+    write_text(root / "layouts" / f"{sid}.json", json.dumps(record, indent=1, sort_keys=True) + "\n")
+    save_scene(scene_path(root, sid), scene)
+    return sid
+
+
+_worker: dict = {}
+
+
+def _init_worker(root: Path, config: SynthConfig, source: Callable[[], ShapeSource] | None) -> None:
+    _worker.update(root=root, config=config, source=source() if source else default_source(config))
+
+
+def _work(index: int) -> str:
+    return write_scene(_worker["root"], index, _worker["config"], _worker["source"])
+
+
+def generate_dataset(
+    out: Path,
+    config: SynthConfig,
+    workers: int = 1,
+    source: Callable[[], ShapeSource] | None = None,
+) -> list[str]:
+    """Write (or finish) a synthetic dataset root at `out`; returns all scene ids.
+
+    source: builds the shape source in each worker (a picklable callable, e.g. a class); default
+    procedural furniture, mixed with `config.shape_library`. A root made with other parameters
+    raises InputError rather than mixing two datasets.
+    """
+    out = Path(out)
+    _check(config, workers)
+    _prepare_root(out)
+    params = _params(config, source)
+    if (out / "meta.json").exists():
+        _check_same(out, params)
+    else:
+        write_meta(out, SOURCE_NAME, params)
+    for split, ids in split_scenes(config.num_scenes, config.seed, config.split_fractions).items():
+        write_split(out, split, ids)
+
+    for leftover in out.glob("*/.*.tmp.*"):  # from a run killed mid-write (atomic_path names)
+        leftover.unlink()
+    ids = [scene_id(i) for i in range(config.num_scenes)]
+    pending = [i for i, sid in enumerate(ids) if not scene_path(out, sid).exists()]
+    with tqdm(total=len(pending), desc="rfdnet synth", unit="scene", disable=None) as bar:
+        if workers == 1 or len(pending) <= 1:
+            _init_worker(out, config, source)
+            for i in pending:
+                _work(i)
+                bar.update()
+        else:
+            # spawn: workers start clean (no inherited Embree or tqdm threads) on every platform
+            context = multiprocessing.get_context("spawn")
+            with context.Pool(min(workers, len(pending)), _init_worker, (out, config, source)) as pool:
+                for _ in pool.imap_unordered(_work, pending):
+                    bar.update()
+    return ids
+
+
+def _check(config: SynthConfig, workers: int) -> None:
+    if config.num_scenes < 1:
+        raise InputError(f"need at least 1 scene, got {config.num_scenes}")
+    if config.num_points < 1:
+        raise InputError(f"need at least 1 point per scan, got {config.num_points}")
+    if workers < 1:
+        raise InputError(f"need at least 1 worker, got {workers}")
+    fractions = config.split_fractions
+    if len(fractions) != 3 or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-6:
+        raise InputError(f"split fractions must be three numbers >= 0 that sum to 1, got {fractions}")
+    if not 0.0 <= config.cad_fraction <= 1.0:
+        raise InputError(f"cad fraction must lie in [0, 1], got {config.cad_fraction}")
+    if config.shape_library is not None and not Path(config.shape_library).exists():
+        raise InputError(f"{config.shape_library}: no such shape library")
+
+
+def _prepare_root(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the dataset folder ({exc.strerror or exc})") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise InputError(f"{out}: not writable")
+    if not (out / "meta.json").exists() and any(out.iterdir()):
+        raise InputError(f"{out}: not empty and not a dataset root (no meta.json); choose a new folder")
+
+
+def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None) -> dict:
+    params = asdict(config)
+    if config.shape_library is not None:
+        params["shape_library"] = str(config.shape_library)
+    params["shape_source"] = "default" if source is None else f"{source.__module__}.{source.__qualname__}"
+    return json.loads(json.dumps(params))  # tuples as lists, as read back from meta.json
+
+
+def _check_same(out: Path, params: dict) -> None:
+    try:
+        meta = read_meta(out)
+    except ValueError:  # not JSON
+        raise InputError(f"{out / 'meta.json'}: unreadable; choose another --out") from None
+    old = meta.get("params", {}) if meta.get("source") == SOURCE_NAME else {}
+    differ = sorted(k for k in set(old) | set(params) if old.get(k) != params.get(k))
+    if differ:
+        raise InputError(f"{out} holds a dataset made with other parameters ({', '.join(differ)}); "
+                         "choose another --out")
