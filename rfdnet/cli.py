@@ -81,6 +81,30 @@ def _cmd_show(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def _cmd_prepare_scannet(args: argparse.Namespace) -> None:
+    from rfdnet.data.scannet.convert import ScanNetConfig, prepare_scannet
+
+    prepare_scannet(Path(args.scannet), Path(args.scan2cad), Path(args.shapenet), Path(args.out),
+                    workers=args.workers, config=ScanNetConfig(split_list=args.split_list))
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from rfdnet.config import load_config
+    from rfdnet.train.trainer import train
+
+    result = train(load_config(args.config), args.stage, Path(args.data), Path(args.out), resume=args.resume,
+                   force=args.force, device=args.device)
+    if result.is_main:
+        best = "none" if result.best_map is None else f"{result.best_map:.4f}"
+        print(f"trained {result.epoch} epochs ({result.global_step} steps) into {args.out}; best val mAP@0.5 {best}")
+
+
+def _cmd_demo(args: argparse.Namespace) -> None:
+    from rfdnet.demo import run_demo
+
+    run_demo(args.out, seed=args.seed, force=args.force)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -102,6 +126,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", help="scenes/<id>.npz")
     p.add_argument("--out", required=True, help="PNG to write")
     p.set_defaults(func=_cmd_show)
+
+    p = sub.add_parser("demo", help="build a fresh synthetic room, scan it and render it")
+    p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    p.add_argument("--seed", type=_nonneg_int, default=20_261_214, help="room seed")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("train", help="train one stage of RfD-Net on a dataset root (torchrun for several GPUs)")
+    p.add_argument("--config", required=True, help="YAML config, e.g. configs/cpu-small.yaml")
+    p.add_argument("--stage", required=True, choices=("detection", "completion", "joint"),
+                   help="detection: detector pretraining; completion, joint: with the shape branch")
+    p.add_argument("--data", required=True, help="dataset root (from `rfdnet synth` or a converter)")
+    p.add_argument("--out", required=True, help="run directory: checkpoints, metrics.jsonl, curves.png")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
+    again.add_argument("--force", action="store_true", help="delete the run in --out and start over")
+    p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available")
+    p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")
+    datasets = p.add_subparsers(dest="dataset", required=True, parser_class=_Parser)
+    p = datasets.add_parser("scannet", help="ScanNet v2 scans + Scan2CAD alignments + ShapeNetCore v2 models")
+    p.add_argument("--scannet", required=True, help="ScanNet v2 scans/ folder (scans/<scene>/...)")
+    p.add_argument("--scan2cad", required=True, help="Scan2CAD full_annotations.json")
+    p.add_argument("--shapenet", required=True, help="ShapeNetCore v2 root (<synset>/<model>/models/)")
+    p.add_argument("--out", required=True, help="dataset root to write (resumes if it exists)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
+    p.add_argument("--split-list", choices=("rfdnet", "scannetv2"), default="rfdnet",
+                   help="rfdnet: the paper's 1181/311/311 lists (default); scannetv2: the official lists")
+    p.set_defaults(func=_cmd_prepare_scannet)
 
     return parser
 

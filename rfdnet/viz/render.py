@@ -55,7 +55,8 @@ def render_scene(
 
     fig = plt.figure(figsize=(14, 6.5), dpi=110)
     ax3d = fig.add_subplot(1, 2, 1, projection="3d")
-    ax3d.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=colors, s=0.4, linewidths=0, depthshade=False)
+    sizes = np.where(scene.instance_ids[keep] >= 0, 1.6, 0.3)  # objects stand out from walls and floor
+    ax3d.scatter(pts[:, 0], pts[:, 1], pts[:, 2], c=colors, s=sizes, linewidths=0, depthshade=False)
     _draw_boxes(ax3d, scene.boxes, scene.box_classes, (0, 1, 2))
     lo, hi = pts.min(0), pts.max(0)
     ax3d.set_box_aspect(np.maximum(hi - lo, 1e-3))
@@ -64,7 +65,7 @@ def render_scene(
 
     ax2d = fig.add_subplot(1, 2, 2)
     order = np.argsort(pts[:, 2])  # draw high points last, as seen from above
-    ax2d.scatter(pts[order, 0], pts[order, 1], c=colors[order], s=0.6, linewidths=0)
+    ax2d.scatter(pts[order, 0], pts[order, 1], c=colors[order], s=sizes[order] * 1.5, linewidths=0)
     _draw_boxes(ax2d, scene.boxes, scene.box_classes, (0, 1))
     if pred_boxes is not None and len(pred_boxes):
         for corners, cls in zip(box_corners(pred_boxes), pred_classes):
