@@ -1,0 +1,14 @@
+# A detector that trains on a CPU in hours, not days: a quarter of the points and half the centres,
+# seeds and proposals of the paper, and half-width backbone MLPs. Radii stay the paper's, since
+# furniture keeps its size in metres; ball samples are halved with the point density.
+# The proposal features keep D_p = 128, the width the shape branch is built for.
+# Keys left out keep the paper's values (configs/paper.yaml).
+detector:
+  sa_centers: [1024, 512, 256, 128]      # paper 2048/1024/512/256: 512 seeds instead of 1024
+  sa_samples: [32, 16, 8, 8]             # paper 64/32/16/16
+  sa_mlps: [[32, 32, 64], [64, 64, 128], [64, 64, 128], [64, 64, 128]]   # paper 64..256 wide
+  fp_mlps: [[128, 128], [128, 128]]      # seeds are 128-d (paper 256)
+  vote_mlp: [128, 128]
+  num_proposals: 128                     # paper 256
+data:
+  num_points: 20000                      # paper 80K

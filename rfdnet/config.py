@@ -1,0 +1,196 @@
+"""Dataclass configs, one place for the defaults (the paper's values), and their YAML files.
+
+A YAML file holds one mapping per section (`detector:`, `data:`, ...); keys left out keep their
+defaults, an unknown key is an InputError that names it. Sequences come back as tuples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rfdnet.errors import InputError
+from rfdnet.fileio import write_text
+
+
+@dataclass
+class DetectorConfig:
+    """VoteNet as RfD-Net uses it (paper §3.1, Appendix A.1 and A.4)."""
+
+    num_input_features: int = 1  # height above the floor, VoteNet's extra channel
+    # PointNet++ backbone: 4 set abstraction layers, then 2 feature propagation layers up to SA2,
+    # whose centres are the seeds (1024 x 256-d).
+    sa_centers: tuple[int, ...] = (2048, 1024, 512, 256)
+    sa_radii: tuple[float, ...] = (0.2, 0.4, 0.8, 1.2)
+    sa_samples: tuple[int, ...] = (64, 32, 16, 16)
+    sa_mlps: tuple[tuple[int, ...], ...] = ((64, 64, 128), (128, 128, 256), (128, 128, 256), (128, 128, 256))
+    fp_mlps: tuple[tuple[int, ...], ...] = ((256, 256), (256, 256))
+    vote_mlp: tuple[int, ...] = (256, 256)  # hidden layers; the output is xyz offset + feature residual
+    # Vote aggregation and proposals: N_p = 256 proposals x D_p = 128.
+    num_proposals: int = 256
+    aggregation_radius: float = 0.3
+    aggregation_samples: int = 16
+    aggregation_mlp: tuple[int, ...] = (128, 128, 128)
+    proposal_mlp: tuple[int, ...] = (128, 128)  # MLP[128, 128, 69]: hidden layers of the box head
+    num_heading_bins: int = 12
+    # Objectness targets: positive within 0.3 m of a GT centre, negative beyond 0.6 m.
+    objectness_positive: float = 0.3
+    objectness_negative: float = 0.6
+    objectness_class_weights: tuple[float, float] = (0.2, 0.8)  # negative, positive (VoteNet)
+    # Loss weights (Appendix A.4): L_box = L_v + L_c + L_s + L_theta + lambda_l L_l + lambda_obj L_obj.
+    lambda_cls: float = 0.1  # inside L_s and L_theta: lambda_cls L_cls + L_reg
+    lambda_sem: float = 0.1  # lambda_l
+    lambda_obj: float = 0.5
+    nms_iou: float = 0.25  # 3D NMS at test (Appendix A.2)
+
+    def __post_init__(self) -> None:
+        per_sa = {"sa_radii": self.sa_radii, "sa_samples": self.sa_samples, "sa_mlps": self.sa_mlps}
+        if len(self.sa_centers) != 4 or any(len(v) != 4 for v in per_sa.values()):
+            raise InputError("detector: sa_centers, sa_radii, sa_samples and sa_mlps need 4 entries each")
+        if len(self.fp_mlps) != 2:
+            raise InputError("detector: fp_mlps needs 2 entries (SA4 -> SA3 -> SA2)")
+        if list(self.sa_centers) != sorted(self.sa_centers, reverse=True):
+            raise InputError(f"detector: sa_centers must not increase, got {list(self.sa_centers)}")
+        if self.num_proposals > self.sa_centers[1]:
+            raise InputError(
+                f"detector: num_proposals {self.num_proposals} exceeds the {self.sa_centers[1]} seeds"
+            )
+
+    @property
+    def num_seeds(self) -> int:
+        return self.sa_centers[1]
+
+
+@dataclass
+class DataConfig:
+    """Scene sampling and augmentation of the training set (VoteNet practice)."""
+
+    num_points: int = 80_000  # N, points per scene fed to the detector
+    max_objects: int = 64  # ground-truth boxes per scene, padded
+    augment: bool = True  # training split only
+    max_rotation_deg: float = 30.0  # rotation about z drawn in +-30 deg; flips about YZ and XZ
+    scale_range: tuple[float, float] = (0.9, 1.1)  # global scale jitter
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation of a training run (paper §4 "Implementation"): Adam, lr halved every 80 epochs."""
+
+    lr_pretrain: float = 1e-3  # the detection stage (detector pretraining)
+    lr_end_to_end: float = 1e-4  # the completion and joint stages
+    lr_step_epochs: int = 80
+    lr_decay: float = 0.5
+    epochs: int = 240
+    batch_size: int = 8  # scenes per optimizer step, over all processes together
+    val_every: int = 5  # epochs between validations (and the last epoch); a checkpoint every epoch
+    seed: int = 0  # weights, data order and augmentation
+    num_workers: int = 4  # DataLoader processes per training process
+
+    def __post_init__(self) -> None:
+        for name in ("lr_step_epochs", "epochs", "batch_size", "val_every"):
+            if getattr(self, name) < 1:
+                raise InputError(f"train: {name} must be at least 1, got {getattr(self, name)}")
+        if self.num_workers < 0 or self.seed < 0:
+            raise InputError("train: num_workers and seed must be >= 0")
+        if min(self.lr_pretrain, self.lr_end_to_end, self.lr_decay) <= 0:
+            raise InputError("train: learning rates and lr_decay must be positive")
+
+
+@dataclass
+class RfDNetConfig:
+    detector: DetectorConfig = field(default_factory=DetectorConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+def load_config(path: str | os.PathLike) -> RfDNetConfig:
+    """Read a YAML config; a missing file, bad YAML or an unknown key raises InputError."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such config file")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    try:
+        return config_from_dict(RfDNetConfig, data or {})
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+def save_config(path: str | os.PathLike, config: Any) -> None:
+    """Write every field of a config (defaults included) as YAML, atomically."""
+    write_text(path, yaml.safe_dump(config_to_dict(config), sort_keys=False))
+
+
+def config_to_dict(config: Any) -> dict:
+    """A config dataclass as plain dicts and lists (what YAML and checkpoints store)."""
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value):
+            return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if isinstance(value, (tuple, list)):
+            return [plain(v) for v in value]
+        return value
+
+    return plain(config)
+
+
+def config_from_dict(cls: type, data: Any, where: str = "") -> Any:
+    """Build config dataclass `cls` from nested dicts; keys left out keep their defaults."""
+    if not isinstance(data, dict):
+        raise InputError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        key = f"{where}.{unknown[0]}" if where else str(unknown[0])
+        raise InputError(f"unknown config key {key!r}")
+    kwargs = {}
+    for name, value in data.items():
+        key = f"{where}.{name}" if where else name
+        kwargs[name] = _convert(value, hints[name], key)
+    return cls(**kwargs)
+
+
+def _convert(value: Any, hint: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return config_from_dict(hint, value, key)
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        (hint,) = [a for a in args if a is not type(None)]
+        return _convert(value, hint, key)
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise InputError(f"config key {key!r}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], key) for v in value)
+        if len(value) != len(args):
+            raise InputError(f"config key {key!r}: expected {len(args)} values, got {len(value)}")
+        return tuple(_convert(v, a, key) for v, a in zip(value, args))
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise InputError(f"config key {key!r}: expected true or false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise InputError(f"config key {key!r}: expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"config key {key!r}: expected a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise InputError(f"config key {key!r}: expected a string, got {value!r}")
+        return value
+    return value

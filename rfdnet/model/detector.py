@@ -1,0 +1,157 @@
+"""VoteNet (Qi et al. 2019) as RfD-Net's 3D detector (paper §3.1, Appendix A.1).
+
+Seeds from the PointNet++ backbone vote for object centres; votes are clustered by FPS + ball
+query into N_p proposals with D_p-dim features F_p, from which MLP[128, 128, D_b] regresses the box
+parameters (D_b = 2 objectness + 3 centre + 2 NH heading + 4 NS size + NC classes = 69).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from rfdnet.classes import NUM_CLASSES
+from rfdnet.config import DetectorConfig
+from rfdnet.geometry.nms import nms_3d, per_class_proposals
+from rfdnet.model.backbone import PointNet2Backbone, SetAbstraction, shared_mlp
+from rfdnet.model.box_coder import decode_heading, decode_size
+
+MIN_BOX_SIZE = 0.01  # metres, the smallest box length decode_boxes returns
+
+
+class VotingModule(nn.Module):
+    """One vote per seed: an xyz offset towards the object centre and a feature residual."""
+
+    def __init__(self, channels: int, mlp: tuple[int, ...]):
+        super().__init__()
+        self.mlp = shared_mlp(channels, mlp, dim=1)
+        self.out = nn.Conv1d(mlp[-1] if mlp else channels, 3 + channels, 1)
+
+    def forward(self, seed_xyz: Tensor, seed_features: Tensor) -> tuple[Tensor, Tensor]:
+        """seed_xyz: (B, S, 3), seed_features: (B, C, S) -> vote_xyz (B, S, 3), vote_features (B, C, S)."""
+        out = self.out(self.mlp(seed_features))
+        vote_xyz = seed_xyz + out[:, :3].transpose(1, 2)
+        # Unit-length vote features, as VoteNet: the aggregation MLP then sees comparable scales.
+        vote_features = F.normalize(seed_features + out[:, 3:], dim=1)
+        return vote_xyz, vote_features
+
+
+class ProposalHead(nn.Module):
+    """MLP[128, 128, D_b] over proposal features, split into the box parameters."""
+
+    def __init__(self, channels: int, hidden: tuple[int, ...], num_heading_bins: int, num_size_clusters: int,
+                 num_classes: int):
+        super().__init__()
+        self.nh, self.ns, self.nc = num_heading_bins, num_size_clusters, num_classes
+        self.mlp = shared_mlp(channels, hidden, dim=1)
+        self.out = nn.Conv1d(hidden[-1] if hidden else channels, self.output_dim, 1)
+
+    @property
+    def output_dim(self) -> int:
+        return 2 + 3 + 2 * self.nh + 4 * self.ns + self.nc
+
+    def forward(self, features: Tensor) -> dict[str, Tensor]:
+        """features: (B, D_p, K) -> raw parameters, each (B, K, ...)."""
+        out = self.out(self.mlp(features)).transpose(1, 2)
+        b, k, _ = out.shape
+        sizes = [2, 3, self.nh, self.nh, self.ns, 3 * self.ns, self.nc]
+        obj, offset, h_scores, h_res, s_scores, s_res, sem = torch.split(out, sizes, dim=-1)
+        return {
+            "objectness_logits": obj,
+            "center_offset": offset,
+            "heading_scores": h_scores,
+            "heading_residuals_normalized": h_res,
+            "size_scores": s_scores,
+            "size_residuals_normalized": s_res.reshape(b, k, self.ns, 3),
+            "sem_cls_scores": sem,
+        }
+
+
+class VoteNetDetector(nn.Module):
+    """points (B, N, 3 + F) -> N_p box proposals with their D_p-dim features."""
+
+    def __init__(self, config: DetectorConfig, mean_sizes: np.ndarray):
+        super().__init__()
+        mean_sizes = np.asarray(mean_sizes, dtype=np.float32)
+        if mean_sizes.shape != (NUM_CLASSES, 3):
+            raise ValueError(f"mean_sizes must be ({NUM_CLASSES}, 3), got {mean_sizes.shape}")
+        self.config = config
+        self.register_buffer("mean_sizes", torch.from_numpy(mean_sizes.copy()))
+        self.backbone = PointNet2Backbone(config)
+        seed_dim = self.backbone.out_channels
+        self.voting = VotingModule(seed_dim, config.vote_mlp)
+        self.aggregation = SetAbstraction(
+            seed_dim, config.num_proposals, config.aggregation_radius, config.aggregation_samples,
+            config.aggregation_mlp,
+        )
+        self.head = ProposalHead(
+            self.aggregation.out_channels, config.proposal_mlp, config.num_heading_bins, NUM_CLASSES, NUM_CLASSES
+        )
+
+    def forward(self, points: Tensor) -> dict[str, Tensor]:
+        """points: (B, N, 3 + F) with F = config.num_input_features. Returns, with K proposals:
+        seed_xyz (B, S, 3), seed_inds (B, S), vote_xyz (B, S, 3), aggregated_xyz (B, K, 3),
+        objectness_logits (B, K, 2), center (B, K, 3), heading_scores / heading_residuals (B, K, NH)
+        (radians), size_scores (B, K, NS), size_residuals (B, K, NS, 3) (metres),
+        sem_cls_scores (B, K, NC), proposal_features (B, D_p, K), and the normalised residuals
+        the losses use."""
+        expected = 3 + self.config.num_input_features
+        if points.shape[-1] != expected:
+            raise ValueError(f"points must have {expected} channels (xyz + height), got {points.shape[-1]}")
+        out = self.backbone(points)
+        vote_xyz, vote_features = self.voting(out["seed_xyz"], out["seed_features"])
+        aggregated_xyz, proposal_features, _ = self.aggregation(vote_xyz, vote_features)
+        out.update(vote_xyz=vote_xyz, aggregated_xyz=aggregated_xyz, proposal_features=proposal_features)
+        out.update(self.head(proposal_features))
+        nh = self.config.num_heading_bins
+        out["center"] = aggregated_xyz + out.pop("center_offset")
+        out["heading_residuals"] = out["heading_residuals_normalized"] * (math.pi / nh)
+        out["size_residuals"] = out["size_residuals_normalized"] * self.mean_sizes
+        out["mean_sizes"] = self.mean_sizes
+        return out
+
+
+def decode_boxes(outputs: dict[str, Tensor]) -> Tensor:
+    """The most likely box of each proposal, DESIGN.md layout -> (B, K, 7), heading in [-pi, pi),
+    lengths at least MIN_BOX_SIZE."""
+    heading_bins = outputs["heading_scores"].argmax(-1)
+    residual = outputs["heading_residuals"].gather(-1, heading_bins.unsqueeze(-1)).squeeze(-1)
+    heading = decode_heading(heading_bins, residual, outputs["heading_scores"].shape[-1])
+    size_classes = outputs["size_scores"].argmax(-1)
+    index = size_classes[..., None, None].expand(-1, -1, 1, 3)
+    size_residual = outputs["size_residuals"].gather(2, index).squeeze(2)
+    # A residual can outgrow its mean size early in training; keep boxes real (1 cm at least).
+    sizes = decode_size(size_classes, size_residual, outputs["mean_sizes"]).clamp(min=MIN_BOX_SIZE)
+    return torch.cat([outputs["center"], sizes, heading.unsqueeze(-1)], dim=-1)
+
+
+@torch.no_grad()
+def postprocess(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = True,
+                score_threshold: float = 0.0) -> list[dict[str, np.ndarray]]:
+    """Boxes after 3D NMS, per scene: {"boxes" (M, 7), "classes" (M,) int, "scores" (M,)}.
+
+    per_class: VoteNet's evaluation setting, every proposal is a candidate of every class with
+    score objectness x class probability, and NMS runs within each class; otherwise one class per
+    proposal (the argmax) scored by objectness, NMS across classes.
+    """
+    boxes = decode_boxes(outputs).cpu().numpy()
+    objectness = F.softmax(outputs["objectness_logits"], dim=-1)[..., 1].cpu().numpy()
+    class_probs = F.softmax(outputs["sem_cls_scores"], dim=-1).cpu().numpy()
+    results = []
+    for b in range(len(boxes)):
+        if per_class:
+            kept_boxes, classes, scores = per_class_proposals(boxes[b], objectness[b], class_probs[b], nms_iou)
+        else:
+            keep = nms_3d(boxes[b], objectness[b], nms_iou)
+            kept_boxes, classes, scores = boxes[b][keep], class_probs[b][keep].argmax(-1), objectness[b][keep]
+        chosen = np.asarray(scores) > score_threshold
+        results.append({
+            "boxes": np.asarray(kept_boxes, dtype=np.float32)[chosen],
+            "classes": np.asarray(classes, dtype=np.int64)[chosen],
+            "scores": np.asarray(scores, dtype=np.float32)[chosen],
+        })
+    return results
