@@ -105,6 +105,30 @@ def _cmd_demo(args: argparse.Namespace) -> None:
     run_demo(args.out, seed=args.seed, force=args.force)
 
 
+def _cmd_shapes_import(args: argparse.Namespace) -> None:
+    from rfdnet.data.shapes.library import import_library
+
+    if args.source == "sweethome3d":
+        from rfdnet.data.shapes.sweethome3d import catalog_items
+
+        if not args.catalog:
+            raise InputError("--source sweethome3d needs --catalog FILE.sh3f")
+        items = [item for catalog in args.catalog for item in catalog_items(catalog)]
+    elif args.source == "shapenet":
+        from rfdnet.data.shapes.shapenet import shapenet_items
+
+        if not args.root:
+            raise InputError("--source shapenet needs --root SHAPENET_CORE_V2")
+        items = shapenet_items(args.root, args.synsets)
+    else:
+        from rfdnet.data.shapes.meshes import mesh_items
+
+        if not args.root or not args.class_map:
+            raise InputError("--source meshes needs --root DIR and --class-map MAP.json")
+        items = mesh_items(args.root, args.class_map)
+    import_library(Path(args.out), items, workers=args.workers, force=args.force)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -156,6 +180,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split-list", choices=("rfdnet", "scannetv2"), default="rfdnet",
                    help="rfdnet: the paper's 1181/311/311 lists (default); scannetv2: the official lists")
     p.set_defaults(func=_cmd_prepare_scannet)
+
+    p = sub.add_parser("shapes", help="CAD shape libraries")
+    shapes = p.add_subparsers(dest="shapes_command", required=True, parser_class=_Parser)
+    p = shapes.add_parser("import", help="import CAD models as watertight, canonical, sampled shapes")
+    p.add_argument("--source", required=True, choices=("sweethome3d", "shapenet", "meshes"), help="kind of input")
+    p.add_argument("--out", required=True, help="library folder to write (resumes if it exists)")
+    p.add_argument("--catalog", nargs="+", help="Sweet Home 3D .sh3f catalogue(s) (--source sweethome3d)")
+    p.add_argument("--root", help="ShapeNetCore v2 folder (--source shapenet) or mesh folder (--source meshes)")
+    p.add_argument("--synsets", nargs="+", help="ShapeNet synsets to import (default: the 8 classes')")
+    p.add_argument("--class-map", help="MAP.json: path patterns -> class names (--source meshes)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
+    p.add_argument("--force", action="store_true", help="redo shapes already in the library")
+    p.set_defaults(func=_cmd_shapes_import)
 
     return parser
 

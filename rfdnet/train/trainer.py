@@ -1,0 +1,339 @@
+"""`rfdnet train`: one stage of RfD-Net's training on a dataset root, into a run directory.
+
+A run directory holds `config.yaml` (the config used, every field), `last.pt` (written after every
+epoch), `best.pt` (best val mAP@0.5, VOC07), `metrics.jsonl` (one line per epoch) and `curves.png`.
+`resume=True` continues from `last.pt` exactly: same weights, optimizer moments, lr schedule, data
+order and random states as a run that never stopped (on CPU; CUDA kernels may differ in the last
+bits). Under torchrun every rank trains on its shard of each epoch; only rank 0 writes.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import os
+import random
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler, Subset
+from tqdm import tqdm
+
+from rfdnet.config import RfDNetConfig, TrainConfig, config_to_dict, save_config
+from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
+from rfdnet.data.scene import read_meta, read_split
+from rfdnet.errors import InputError
+from rfdnet.eval.detection import evaluate_detections
+from rfdnet.fileio import atomic_path
+from rfdnet.model.detector import VoteNetDetector, postprocess
+from rfdnet.model.losses import detection_loss
+from rfdnet.train import distributed as dist_utils
+from rfdnet.train.checkpoint import load_checkpoint, restore_training_state, save_checkpoint
+from rfdnet.train.distributed import DistContext
+from rfdnet.train.metrics_log import append_record, plot_curves, read_records, truncate_records
+
+RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "config.yaml")
+# Settings a resumed run may change: how long it runs and how it reports, not what it computes.
+RESUMABLE_CHANGES = ("train.epochs", "train.val_every", "train.num_workers")
+AP_MODES = ("voc07", "area")
+IOU_THRESHOLDS = (0.25, 0.5)
+
+
+class Stage(enum.Enum):
+    """What a run trains (paper §4, "Implementation"): the parameters it updates and its loss."""
+
+    DETECTION = "detection"  # detector pretraining: all detector weights, L_box, lr 1e-3
+    COMPLETION = "completion"  # shape branch on a fixed detector: L_shape, lr 1e-4
+    JOINT = "joint"  # end to end: L_box + lambda L_shape, lr 1e-4
+
+    @classmethod
+    def parse(cls, name: str | Stage) -> Stage:
+        if isinstance(name, Stage):
+            return name
+        try:
+            return cls(name)
+        except ValueError:
+            raise InputError(f"unknown stage {name!r}; choose one of {', '.join(s.value for s in cls)}") from None
+
+    def require_built(self) -> None:
+        if self is not Stage.DETECTION:
+            raise InputError(f"stage {self.value} needs the shape branch (not built yet)")
+
+    def learning_rate(self, config: TrainConfig) -> float:
+        return config.lr_pretrain if self is Stage.DETECTION else config.lr_end_to_end
+
+
+def trainable_parameters(model: nn.Module, stage: Stage) -> list[nn.Parameter]:
+    """The parameters `stage` updates; the others are frozen (requires_grad False)."""
+    stage.require_built()
+    return [p for p in model.parameters() if p.requires_grad]
+
+
+def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor], config: RfDNetConfig
+               ) -> tuple[Tensor, dict[str, float]]:
+    """The loss terms `stage` trains on -> (total, {term: value})."""
+    stage.require_built()
+    return detection_loss(outputs, batch, config.detector)
+
+
+@dataclass
+class TrainResult:
+    """What a finished `train` call leaves: the trained (bare, unwrapped) model and where it stopped."""
+
+    model: nn.Module
+    epoch: int  # epochs completed
+    global_step: int
+    best_map: float | None  # best val mAP@0.5 (VOC07), None without validation
+    run_dir: Path
+    is_main: bool  # rank 0, the process that wrote the run's files
+
+
+def train(
+    config: RfDNetConfig,
+    stage: Stage | str,
+    data_root: str | os.PathLike,
+    run_dir: str | os.PathLike,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    device: str | None = None,
+) -> TrainResult:
+    """Train `stage` on the train split of `data_root`, validating on its val split, into `run_dir`.
+
+    `run_dir` with a checkpoint in it is refused unless `resume` (continue from last.pt) or `force`
+    (delete the run's files and start over). `device` is "cpu", "cuda" or None (CUDA if present).
+    Under torchrun (RANK / WORLD_SIZE / LOCAL_RANK set) this joins the process group and trains
+    with DistributedDataParallel; `config.train.batch_size` is the global batch.
+    """
+    stage = Stage.parse(stage)
+    stage.require_built()
+    if resume and force:
+        raise InputError("resume and force exclude each other: resume continues a run, force starts over")
+    ctx = dist_utils.context_from_env()
+    torch_device = dist_utils.resolve_device(device, ctx)
+    data_root, run_dir = Path(data_root), Path(run_dir)
+    _check_inputs(config, data_root, run_dir, ctx, resume=resume, force=force)
+
+    owns_group = dist_utils.init_process_group(ctx, torch_device)
+    try:
+        if force and ctx.is_main:
+            for name in RUN_FILES:
+                (run_dir / name).unlink(missing_ok=True)
+        dist_utils.barrier(ctx)
+        return _fit(config, stage, data_root, run_dir, ctx, torch_device, resume=resume)
+    finally:
+        if owns_group:
+            dist_utils.destroy_process_group()
+
+
+def _check_inputs(config: RfDNetConfig, data_root: Path, run_dir: Path, ctx: DistContext, *, resume: bool,
+                  force: bool) -> None:
+    if not data_root.is_dir():
+        raise InputError(f"{data_root}: no such data directory")
+    read_meta(data_root)
+    if not read_split(data_root, "train"):
+        raise InputError(f"{data_root}: the train split is empty")
+    read_split(data_root, "val")
+    if run_dir.exists() and not run_dir.is_dir():
+        raise InputError(f"{run_dir}: exists and is not a directory")
+    has_checkpoint = (run_dir / "last.pt").is_file()
+    if resume and not has_checkpoint:
+        raise InputError(f"{run_dir}: no last.pt to resume from")
+    if has_checkpoint and not (resume or force):
+        raise InputError(f"{run_dir}: holds a checkpoint; pass --resume to continue it or --force to start over")
+    if config.train.batch_size % ctx.world_size:
+        raise InputError(
+            f"train.batch_size {config.train.batch_size} does not split over {ctx.world_size} processes"
+        )
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (CPU and every GPU)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx: DistContext,
+         device: torch.device, *, resume: bool) -> TrainResult:
+    tc = config.train
+    seed_everything(tc.seed)
+    loader_generator = torch.Generator().manual_seed(tc.seed)
+
+    checkpoint = None
+    if resume:
+        checkpoint = load_checkpoint(run_dir / "last.pt")
+        _check_resumable(checkpoint, config, stage, run_dir)
+        mean_sizes = checkpoint["mean_sizes"].numpy()
+    else:
+        mean_sizes = mean_sizes_from_split(data_root, "train")
+
+    dataset_args = dict(
+        num_points=config.data.num_points, max_objects=config.data.max_objects, seed=tc.seed,
+        mean_sizes=mean_sizes, num_heading_bins=config.detector.num_heading_bins,
+        max_rotation=math.radians(config.data.max_rotation_deg), scale_range=config.data.scale_range,
+    )
+    train_set = SceneDataset(data_root, "train", augment=config.data.augment, **dataset_args)
+    val_set = SceneDataset(data_root, "val", augment=False, **dataset_args)
+    batch_size = tc.batch_size // ctx.world_size
+    # DistributedSampler also for one process: its order depends only on (seed, epoch).
+    sampler = DistributedSampler(train_set, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=tc.seed)
+    train_loader = DataLoader(
+        train_set, batch_size=batch_size, sampler=sampler, num_workers=tc.num_workers, collate_fn=collate,
+        generator=loader_generator, pin_memory=device.type == "cuda",
+    )
+    # Validation shards without padding, so no scene is counted twice; its own generator, so that
+    # how often it runs leaves the training's random streams alone.
+    val_loader = DataLoader(
+        Subset(val_set, range(ctx.rank, len(val_set), ctx.world_size)), batch_size=batch_size,
+        num_workers=tc.num_workers, collate_fn=collate, generator=torch.Generator().manual_seed(tc.seed),
+    )
+
+    model = VoteNetDetector(config.detector, mean_sizes).to(device)
+    optimizer = torch.optim.Adam(trainable_parameters(model, stage), lr=stage.learning_rate(tc))
+    scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.lr_step_epochs, gamma=tc.lr_decay)
+    start_epoch, global_step, best_map = 0, 0, None
+    if checkpoint is not None:
+        restore_training_state(checkpoint, model=model, optimizer=optimizer, scheduler=scheduler,
+                               loader_generator=loader_generator, device=device)
+        start_epoch, global_step, best_map = checkpoint["epoch"], checkpoint["global_step"], checkpoint["best_map"]
+    net: nn.Module = model
+    if ctx.is_distributed:
+        net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    metrics_path = run_dir / "metrics.jsonl"
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        save_config(run_dir / "config.yaml", config)
+        truncate_records(metrics_path, start_epoch)
+
+    for epoch in range(start_epoch, tc.epochs):
+        started = time.perf_counter()
+        lr = optimizer.param_groups[0]["lr"]
+        sampler.set_epoch(epoch)
+        train_set.set_epoch(epoch)
+        terms, global_step = _train_epoch(net, train_loader, optimizer, stage, config, device, ctx,
+                                          desc=f"epoch {epoch + 1}/{tc.epochs}", global_step=global_step)
+        scheduler.step()
+        record: dict[str, Any] = {"epoch": epoch + 1, "step": global_step, "lr": lr, "train": terms}
+        validate_now = len(val_set) > 0 and ((epoch + 1) % tc.val_every == 0 or epoch + 1 == tc.epochs)
+        improved = False
+        if validate_now:
+            val = validate(model, val_loader, config, device, ctx)
+            if val is not None:
+                record["val"] = val
+                improved = best_map is None or val["voc07"]["mAP@0.5"] > best_map
+                best_map = val["voc07"]["mAP@0.5"] if improved else best_map
+        record["seconds"] = time.perf_counter() - started
+        if ctx.is_main:
+            append_record(metrics_path, record)
+            save_checkpoint(
+                run_dir / "last.pt", model=model, optimizer=optimizer, scheduler=scheduler, epoch=epoch + 1,
+                global_step=global_step, best_map=best_map, stage=stage.value, config=config_to_dict(config),
+                mean_sizes=mean_sizes, loader_generator=loader_generator, device=device,
+            )
+            if improved:
+                with atomic_path(run_dir / "best.pt") as tmp:
+                    shutil.copyfile(run_dir / "last.pt", tmp)
+            if validate_now:
+                plot_curves(read_records(metrics_path), run_dir / "curves.png")
+        dist_utils.barrier(ctx)
+    return TrainResult(model=model, epoch=max(start_epoch, tc.epochs), global_step=global_step, best_map=best_map,
+                       run_dir=run_dir, is_main=ctx.is_main)
+
+
+def _check_resumable(checkpoint: dict, config: RfDNetConfig, stage: Stage, run_dir: Path) -> None:
+    if checkpoint["stage"] != stage.value:
+        raise InputError(f"{run_dir}/last.pt is a {checkpoint['stage']} run; cannot resume it as {stage.value}")
+    changed = [k for k in _differences(checkpoint["config"], config_to_dict(config)) if k not in RESUMABLE_CHANGES]
+    if changed:
+        raise InputError(
+            f"{run_dir}/last.pt was trained with a different config ({', '.join(changed)}); "
+            "resume with the run's config.yaml, or start over with --force"
+        )
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted keys where two nested config dicts differ."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        keys = sorted(set(a) | set(b))
+        return [d for k in keys for d in _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else k)]
+    return [] if a == b else [prefix]
+
+
+def _to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Optimizer, stage: Stage,
+                 config: RfDNetConfig, device: torch.device, ctx: DistContext, *, desc: str, global_step: int
+                 ) -> tuple[dict[str, float], int]:
+    """One pass over this rank's shard -> (mean loss terms over all ranks' steps, global step)."""
+    net.train()
+    sums: dict[str, float] = {}
+    steps = 0
+    progress = tqdm(loader, desc=desc, disable=not ctx.is_main, dynamic_ncols=True)
+    for batch in progress:
+        batch = _to_device(batch, device)
+        outputs = net(batch["points"])
+        loss, terms = stage_loss(stage, outputs, batch, config)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        global_step += 1
+        steps += 1
+        for k, v in terms.items():
+            sums[k] = sums.get(k, 0.0) + v
+        progress.set_postfix(loss=f"{terms['total']:.4f}")
+    names = sorted(sums)
+    totals = dist_utils.all_reduce_sum(torch.tensor([sums[k] for k in names] + [steps], dtype=torch.float64,
+                                                    device=device), ctx).tolist()
+    count = max(totals[-1], 1.0)
+    return {k: v / count for k, v in zip(names, totals[:-1])}, global_step
+
+
+@torch.no_grad()
+def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device: torch.device, ctx: DistContext
+             ) -> dict[str, dict[str, Any]] | None:
+    """Detector in eval mode over the val split, 3D NMS, mAP at IoU 0.25 / 0.5 in both AP modes.
+
+    Returns {"voc07": {"mAP@0.25", "mAP@0.5", "AP@0.25": {class: AP}, "AP@0.5": {...}}, "area": {...}},
+    the same on every rank; None when the val split holds no object to find.
+    """
+    was_training = model.training
+    model.eval()
+    scenes = []
+    for batch in loader:
+        outputs = model(batch["points"].to(device))
+        predictions = postprocess(outputs, nms_iou=config.detector.nms_iou, per_class=True)
+        for i, prediction in enumerate(predictions):
+            mask = batch["box_label_mask"][i] > 0
+            truth = {"boxes": batch["boxes"][i][mask].numpy(), "classes": batch["sem_cls_label"][i][mask].numpy()}
+            scenes.append((int(batch["scene_index"][i]), prediction, truth))
+    model.train(was_training)
+    gathered = dist_utils.gather_to_main(scenes, ctx)
+    metrics = _detection_metrics([s for rank_scenes in gathered for s in rank_scenes]) if ctx.is_main else None
+    return dist_utils.broadcast_from_main(metrics, ctx)
+
+
+def _detection_metrics(scenes: list[tuple[int, dict, dict]]) -> dict[str, dict[str, Any]] | None:
+    """(scene index, prediction, ground truth) of every val scene -> mAP and AP in both AP modes."""
+    scenes = sorted(scenes, key=lambda s: s[0])
+    if not any(len(truth["boxes"]) for _, _, truth in scenes):
+        return None
+    predictions, truths = [s[1] for s in scenes], [s[2] for s in scenes]
+    metrics: dict[str, dict[str, Any]] = {}
+    for mode in AP_MODES:
+        result = evaluate_detections(predictions, truths, iou_thresholds=IOU_THRESHOLDS, ap_mode=mode)
+        metrics[mode] = {}
+        for iou in IOU_THRESHOLDS:
+            metrics[mode][f"mAP@{iou}"] = result[iou]["mAP"]
+            metrics[mode][f"AP@{iou}"] = result[iou]["AP"]
+    return metrics
