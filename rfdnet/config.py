@@ -80,6 +80,29 @@ class DataConfig:
 
 
 @dataclass
+class ShapeConfig:
+    """Spatial transformer and shape generator (paper §3.2-3.3, Appendix A.2-A.3, Eq. 3-4)."""
+
+    num_proposals: int = 10  # N_d, objectness dropout in training (§3.2)
+    group_radius: float = 1.0  # r of group & align
+    group_points: int = 1024  # M_p points per cluster
+    align_hidden: int = 128  # MLP1 / MLP2 width of the (ΔR, Δc) regressor
+    denoiser_hidden: int = 128
+    code_dim: int = 512  # D_s, the shape code of the skip-propagation encoder
+    encoder_hidden: int = 256
+    latent_dim: int = 32  # L; z = 0 at test
+    latent_hidden: int = 128
+    decoder_width: int = 256
+    decoder_blocks: int = 5  # conditional batch-norm blocks
+    num_queries: int = 2048  # occupancy queries per object in training: half inside, half outside
+    lambda_seg: float = 100.0  # λ_seg, foreground segmentation inside L_shape
+    lambda_shape: float = 5e-3  # λ in L = L_box + λ L_shape
+    mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
+    mesh_upsampling_steps: int = 2
+    mesh_threshold: float = 0.5
+
+
+@dataclass
 class TrainConfig:
     """Optimisation of a training run (paper §4 "Implementation"): Adam, lr halved every 80 epochs."""
 
@@ -107,6 +130,7 @@ class TrainConfig:
 class RfDNetConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     data: DataConfig = field(default_factory=DataConfig)
+    shape: ShapeConfig = field(default_factory=ShapeConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
 

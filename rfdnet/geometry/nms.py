@@ -46,6 +46,23 @@ def per_class_proposals(
     boxes: (P, 7), objectness: (P,), class_probs: (P, C) -> boxes (K*C, 7), classes (K*C,) int64,
     scores (K*C,), by descending score.
     """
+    boxes, out_classes, out_scores, _ = per_class_proposals_with_sources(
+        boxes, objectness, class_probs, iou_threshold, min_objectness
+    )
+    return boxes, out_classes, out_scores
+
+
+def per_class_proposals_with_sources(
+    boxes: np.ndarray,
+    objectness: np.ndarray,
+    class_probs: np.ndarray,
+    iou_threshold: float = 0.25,
+    min_objectness: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """per_class_proposals, plus the proposal each output row came from: sources (K*C,) int64.
+
+    The shape branch needs the source: one mesh per surviving proposal serves all its class rows.
+    """
     boxes = _boxes(boxes)
     objectness = _vector(objectness, len(boxes), "objectness", np.float64)
     class_probs = np.asarray(class_probs, dtype=np.float64)
@@ -56,11 +73,11 @@ def per_class_proposals(
         nms_3d(boxes[confident], objectness[confident], iou_threshold, np.argmax(class_probs[confident], axis=1))
     ]
     num_classes = class_probs.shape[1]
-    out_boxes = np.repeat(boxes[kept], num_classes, axis=0)
+    sources = np.repeat(kept, num_classes).astype(np.int64)
     out_classes = np.tile(np.arange(num_classes), len(kept))
     out_scores = (objectness[kept, None] * class_probs[kept]).reshape(-1)
     order = _descending(out_scores)
-    return out_boxes[order], out_classes[order], out_scores[order]
+    return boxes[sources[order]], out_classes[order], out_scores[order], sources[order]
 
 
 def _greedy_nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> np.ndarray:
