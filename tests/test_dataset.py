@@ -135,7 +135,7 @@ def test_flips_map_headings_as_documented():
     # The box's forward corner point must stay its forward corner point under every flip / turn.
     forward = np.array([[1.0 + math.cos(0.4), 2.0 + math.sin(0.4), 0.5]], np.float32)
     for seed in range(8):
-        points, boxes = augment_scene(forward, box, np.random.default_rng(seed), math.radians(30), (0.9, 1.1))
+        points, boxes, _ = augment_scene(forward, box, np.random.default_rng(seed), math.radians(30), (0.9, 1.1))
         b = boxes[0]
         expected = b[:3] + b[3] / 2 * np.array([math.cos(b[6]), math.sin(b[6]), 0.0])
         np.testing.assert_allclose(points[0], expected, atol=1e-5)
@@ -166,3 +166,26 @@ def test_bad_input_raises_input_error(root):
         SceneDataset(root, "training", num_points=100, augment=False)
     with pytest.raises(InputError, match="no such file"):
         SceneDataset(root, "test", num_points=100, augment=False)
+
+
+def test_mirroring_flips_reverse_the_canonical_y_axis_of_objects():
+    from rfdnet.data.dataset import occupancy_targets
+    from rfdnet.data.scene import ShapeSamples
+    from rfdnet.geometry.transforms import canonical_to_scene, scene_to_canonical
+
+    box = np.array([[1.0, 2.0, 0.5, 0.8, 1.2, 1.0, 0.7]], np.float32)
+    canonical = np.random.default_rng(0).uniform([-0.5, 0.1, -0.5], [0.5, 0.5, 0.5], size=(200, 3))  # y > 0 only
+    scene_points = canonical_to_scene(canonical, box[0]).astype(np.float32)
+    seen = set()
+    for seed in range(16):
+        points, boxes, mirrored = augment_scene(scene_points, box, np.random.default_rng(seed), math.radians(30), (0.9, 1.1))
+        back = scene_to_canonical(points, boxes[0])
+        expected = canonical * [1, -1 if mirrored else 1, 1]
+        np.testing.assert_allclose(back, expected, atol=1e-4)
+        seen.add(mirrored)
+        # Occupancy queries follow the same mirror.
+        samples = ShapeSamples(canonical.astype(np.float32), np.ones(200, bool) & (np.arange(200) % 2 == 0), canonical)
+        q, o = occupancy_targets(samples, 64, np.random.default_rng(seed), mirrored)
+        assert q.shape == (64, 3) and o.sum() == 32
+        assert np.all(q[:, 1] < 0) if mirrored else np.all(q[:, 1] > 0)
+    assert seen == {True, False}

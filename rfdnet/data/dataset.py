@@ -12,7 +12,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
-from rfdnet.data.scene import Scene, load_scene, read_split, scene_path
+from rfdnet.data.scene import Scene, ShapeSamples, load_scene, load_shape, read_split, scene_path
 from rfdnet.errors import InputError
 from rfdnet.geometry.transforms import rotz, wrap_angle
 from rfdnet.model.box_coder import encode_heading, encode_size
@@ -37,18 +37,21 @@ def sample_indices(num_available: int, num_points: int, rng: np.random.Generator
 
 
 def augment_scene(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, max_rotation: float,
-                  scale_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+                  scale_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, bool]:
     """Random flips about the YZ and XZ planes, rotation about z in +-max_rotation, global scale.
 
-    points: (N, 3), boxes: (K, 7) -> both transformed the same way (headings wrapped).
-    A flip about YZ maps heading h -> pi - h, about XZ h -> -h; a rotation by a adds a.
+    points: (N, 3), boxes: (K, 7) -> both transformed the same way (headings wrapped), and whether
+    the scene is now mirrored. A flip about YZ maps heading h -> pi - h, about XZ h -> -h; a
+    rotation by a adds a. A box keeps its forward axis under a flip, so a mirrored scene holds
+    mirrored objects: their canonical y axis is reversed (shape targets must follow).
     """
     points, boxes = points.astype(np.float64).copy(), boxes.astype(np.float64).copy()
-    if rng.random() < 0.5:
+    flip_x, flip_y = rng.random() < 0.5, rng.random() < 0.5
+    if flip_x:
         points[:, 0] *= -1
         boxes[:, 0] *= -1
         boxes[:, 6] = np.pi - boxes[:, 6]
-    if rng.random() < 0.5:
+    if flip_y:
         points[:, 1] *= -1
         boxes[:, 1] *= -1
         boxes[:, 6] = -boxes[:, 6]
@@ -61,7 +64,28 @@ def augment_scene(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generato
     points *= scale
     boxes[:, :6] *= scale
     boxes[:, 6] = wrap_angle(boxes[:, 6])
-    return points.astype(np.float32), boxes.astype(np.float32)
+    return points.astype(np.float32), boxes.astype(np.float32), bool(flip_x != flip_y)
+
+
+def occupancy_targets(samples: ShapeSamples, num_queries: int, rng: np.random.Generator, mirrored: bool = False
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Training queries of one shape: half inside, half outside (paper Appendix A.3).
+
+    -> points (num_queries, 3) canonical float32, occupancies (num_queries,) float32. A side
+    with too few samples is drawn with replacement; `mirrored` reverses canonical y.
+    """
+    inside, outside = np.flatnonzero(samples.occupancies), np.flatnonzero(~samples.occupancies)
+    half = num_queries // 2
+    picks = []
+    for pool, count in ((inside, half), (outside, num_queries - half)):
+        if len(pool) == 0:  # a degenerate shape: fill from the other side
+            pool = inside if len(outside) == 0 else outside
+        picks.append(rng.choice(pool, count, replace=len(pool) < count))
+    index = np.concatenate(picks)
+    points = samples.points[index].astype(np.float32)
+    if mirrored:
+        points[:, 1] *= -1
+    return points, samples.occupancies[index].astype(np.float32)
 
 
 def mean_sizes_from_split(root: str | os.PathLike, split: str = "train") -> np.ndarray:
@@ -90,13 +114,15 @@ class SceneDataset(Dataset):
 
     def __init__(self, root: str | os.PathLike, split: str, num_points: int, augment: bool, max_objects: int = 64,
                  seed: int = 0, *, mean_sizes: np.ndarray | None = None, num_heading_bins: int = 12,
-                 max_rotation: float = math.radians(30.0), scale_range: tuple[float, float] = (0.9, 1.1)):
+                 max_rotation: float = math.radians(30.0), scale_range: tuple[float, float] = (0.9, 1.1),
+                 num_queries: int = 0):
         self.root = Path(root)
         self.split = split
         self.scene_ids = read_split(root, split)
         self.num_points, self.augment, self.max_objects, self.seed = num_points, augment, max_objects, seed
         self.num_heading_bins = num_heading_bins
         self.max_rotation, self.scale_range = max_rotation, scale_range
+        self.num_queries = num_queries  # occupancy queries per object; 0: detection targets only
         self.mean_sizes = mean_sizes_from_split(root) if mean_sizes is None else np.asarray(mean_sizes, np.float32)
         self.epoch = 0
 
@@ -126,7 +152,9 @@ class SceneDataset(Dataset):
         points, instance_ids = scene.points[choice], scene.instance_ids[choice]
         boxes = scene.boxes
         if self.augment:
-            points, boxes = augment_scene(points, boxes, rng, self.max_rotation, self.scale_range)
+            points, boxes, mirrored = augment_scene(points, boxes, rng, self.max_rotation, self.scale_range)
+        else:
+            mirrored = False
 
         k = self.max_objects
         padded = np.zeros((k, 7), np.float32)
@@ -143,7 +171,7 @@ class SceneDataset(Dataset):
         on_object = instance_ids >= 0
         vote = np.zeros((self.num_points, 3), np.float32)
         vote[on_object] = boxes[instance_ids[on_object], :3] - points[on_object]
-        return {
+        item = {
             "points": torch.from_numpy(add_height(points)),
             "center_label": padded_t[:, :3].clone(),
             "heading_class_label": heading_class,
@@ -158,6 +186,17 @@ class SceneDataset(Dataset):
             "instance_ids": torch.from_numpy(instance_ids.astype(np.int64)),
             "scene_index": torch.tensor(index, dtype=torch.int64),
         }
+        if self.num_queries:
+            item.update(self._shape_targets(scene, rng, mirrored))
+        return item
+
+    def _shape_targets(self, scene: Scene, rng: np.random.Generator, mirrored: bool) -> dict[str, Tensor]:
+        """occupancy_points (K, Q, 3) canonical and occupancies (K, Q) of every object (padded)."""
+        k, q = self.max_objects, self.num_queries
+        points, labels = np.zeros((k, q, 3), np.float32), np.zeros((k, q), np.float32)
+        for i, shape_id in enumerate(scene.shape_ids):
+            points[i], labels[i] = occupancy_targets(load_shape(self.root, shape_id), q, rng, mirrored)
+        return {"occupancy_points": torch.from_numpy(points), "occupancies": torch.from_numpy(labels)}
 
 
 def collate(items: list[dict[str, Tensor]]) -> dict[str, Tensor]:
