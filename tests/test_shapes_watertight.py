@@ -1,0 +1,111 @@
+import numpy as np
+import pytest
+import trimesh
+
+from rfdnet.data.shape_sampling import sample_shape
+from rfdnet.data.shapes.watertight import WatertightConfig, WatertightError, make_watertight, simplify
+
+COARSE = WatertightConfig(resolution=64)
+
+
+def l_solid() -> trimesh.Trimesh:
+    """A closed L-shaped prism filling [-0.5, 0.5]^3: a floor slab and a back wall."""
+    floor = trimesh.creation.box((1.0, 1.0, 0.4))
+    floor.apply_translation((0, 0, -0.3))
+    wall = trimesh.creation.box((0.35, 1.0, 1.0))
+    wall.apply_translation((-0.325, 0, 0))
+    return trimesh.boolean.union([floor, wall], engine="manifold")
+
+
+def broken(mesh: trimesh.Trimesh, rng: np.random.Generator, hole_radius: float) -> trimesh.Trimesh:
+    """Small holes punched in, 30% of faces flipped, 20% doubled, no vertex shared between faces."""
+    fine = mesh.subdivide_to_size(0.05)
+    centers = fine.triangles_center
+    drop = np.zeros(len(fine.faces), dtype=bool)
+    for c in centers[rng.choice(len(centers), 6, replace=False)]:
+        drop |= np.linalg.norm(centers - c, axis=1) < hole_radius
+    faces = fine.faces[~drop]
+    flip = rng.random(len(faces)) < 0.3
+    faces[flip] = faces[flip][:, ::-1]
+    faces = np.vstack([faces, faces[rng.random(len(faces)) < 0.2]])
+    soup = fine.vertices[faces].reshape(-1, 3)
+    return trimesh.Trimesh(soup, np.arange(len(soup)).reshape(-1, 3), process=False)
+
+
+def test_broken_mesh_becomes_watertight_and_keeps_the_solid():
+    solid = l_solid()
+    mesh = broken(solid, np.random.default_rng(0), hole_radius=0.012)
+    assert not mesh.is_watertight
+    out = make_watertight(mesh)  # the import's own resolution, 128^3
+    assert out.is_watertight and out.is_winding_consistent and out.volume > 0
+    # Half uniform, half near-surface queries, as the shape files are sampled.
+    queries = sample_shape(solid, np.random.default_rng(1))
+    agreement = (out.contains(queries.points) == queries.occupancies).mean()
+    assert agreement >= 0.98, agreement
+    assert out.volume == pytest.approx(solid.volume, rel=0.02)
+
+
+def test_inverted_duplicated_closed_parts_are_united():
+    # Two overlapping boxes, one inside out, the other doubled: their union, with no inner walls.
+    a = trimesh.creation.box((0.6, 1.0, 1.0))
+    a.apply_translation((-0.2, 0, 0))
+    a.invert()
+    b = trimesh.creation.box((0.6, 1.0, 1.0))
+    b.apply_translation((0.2, 0, 0))
+    soup = trimesh.util.concatenate([a, b, b.copy()])
+    out = make_watertight(soup, COARSE)
+    assert out.is_watertight
+    assert out.volume == pytest.approx(1.0, rel=0.02)
+    assert out.contains([[0.0, 0.0, 0.0], [0.35, 0.0, 0.0]]).all()
+
+
+def test_open_box_becomes_a_thin_walled_cup():
+    # A box without its top face: the inside is reachable from outside, so its walls are sheets.
+    box = trimesh.creation.box((1.0, 1.0, 1.0))
+    keep = box.face_normals[:, 2] < 0.5
+    cup = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
+    config = COARSE
+    out = make_watertight(cup, config)
+    assert out.is_watertight
+    assert not out.contains([[0.0, 0.0, 0.0]])[0]
+    h = 2 * config.bound / config.resolution
+    wall_area = 5.0
+    assert out.volume == pytest.approx(wall_area * 2 * config.sheet_half_thickness * h, rel=0.25)
+
+
+def test_single_sheet_becomes_a_slab():
+    sheet = trimesh.Trimesh([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]], [[0, 1, 2], [0, 2, 3]])
+    config = COARSE
+    out = make_watertight(sheet, config)
+    h = 2 * config.bound / config.resolution
+    assert out.is_watertight
+    thickness = out.bounds[1, 2] - out.bounds[0, 2]
+    assert thickness == pytest.approx(2 * config.sheet_half_thickness * h, rel=0.15)
+
+
+def test_simplify_reaches_the_target_and_stays_close():
+    sphere = trimesh.creation.icosphere(subdivisions=6, radius=0.4)  # 81920 faces
+    out = simplify(sphere, 4000, tolerance=0.002)
+    assert out.is_watertight
+    assert len(out.faces) <= 6000
+    points = out.sample(2000, seed=0)
+    assert np.abs(np.linalg.norm(points, axis=1) - 0.4).max() < 0.01
+
+
+def test_nothing_to_make_a_solid_of_raises():
+    degenerate = trimesh.Trimesh([[0, 0, 0], [0.1, 0, 0], [0.2, 0, 0]], [[0, 1, 2]], process=False)
+    with pytest.raises(WatertightError):
+        make_watertight(degenerate, COARSE)
+
+
+def test_a_tiny_sheet_beside_a_solid():
+    # One triangle smaller than the sample spacing, across a grid edge: a sheet with two samples.
+    h = 2 * COARSE.bound / COARSE.resolution
+    c = -COARSE.bound + 40 * h
+    z = -COARSE.bound + 45.5 * h
+    tiny = trimesh.Trimesh([[c - 0.003, c - 0.003, z], [c + 0.004, c, z], [c, c + 0.004, z]], [[0, 1, 2]])
+    box = trimesh.creation.box((0.6, 0.6, 0.6))
+    box.apply_translation((-0.2, -0.2, -0.2))
+    out = make_watertight(trimesh.util.concatenate([box, tiny]), COARSE)
+    assert out.is_watertight
+    assert out.volume == pytest.approx(0.216, rel=0.03)
