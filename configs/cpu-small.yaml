@@ -12,3 +12,8 @@ detector:
   num_proposals: 128                     # paper 256
 data:
   num_points: 20000                      # paper 80K
+train:
+  epochs: 120                            # paper 240; the synthetic train split is small and augmented
+  lr_step_epochs: 50                     # paper 80: halve twice within the shorter schedule
+  val_every: 5
+  num_workers: 1                         # 2 cores: one loader process keeps up with the model

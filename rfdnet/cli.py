@@ -93,7 +93,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from rfdnet.train.trainer import train
 
     result = train(load_config(args.config), args.stage, Path(args.data), Path(args.out), resume=args.resume,
-                   force=args.force, device=args.device)
+                   force=args.force, device=args.device, init=args.init)
     if result.is_main:
         best = "none" if result.best_map is None else f"{result.best_map:.4f}"
         print(f"trained {result.epoch} epochs ({result.global_step} steps) into {args.out}; best val mAP@0.5 {best}")
@@ -167,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--resume", action="store_true", help="continue the run in --out from its last.pt")
     again.add_argument("--force", action="store_true", help="delete the run in --out and start over")
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available")
+    p.add_argument("--init", default=None,
+                   help="checkpoint a shape stage starts from: a detection run's best.pt for completion, "
+                        "a completion run's for joint")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")

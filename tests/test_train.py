@@ -158,8 +158,10 @@ def test_bad_inputs_are_input_errors(data_root, tmp_path, monkeypatch):
     with pytest.raises(InputError, match="no last.pt to resume"):
         train(tiny_config(), "detection", data_root, tmp_path / "run", resume=True)
     for stage in ("completion", "joint"):
-        with pytest.raises(InputError, match=f"stage {stage} needs the shape branch"):
+        with pytest.raises(InputError, match=f"stage {stage} starts from trained weights: pass --init"):
             train(tiny_config(), stage, data_root, tmp_path / "run")
+        with pytest.raises(InputError, match="no such checkpoint"):
+            train(tiny_config(), stage, data_root, tmp_path / "run", init=tmp_path / "none.pt")
     with pytest.raises(InputError, match="unknown stage"):
         Stage.parse("pretrain")
     if not torch.cuda.is_available():
@@ -198,7 +200,7 @@ def test_cli_train(data_root, tmp_path, capsys):
     assert main(args[:2] + [str(tmp_path / "none.yaml")] + args[3:]) == 2
     assert "no such config file" in capsys.readouterr().err
     assert main(args[:4] + ["completion"] + args[5:]) == 2
-    assert "needs the shape branch (not built yet)" in capsys.readouterr().err
+    assert "pass --init" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         main(args + ["--resume", "--force"])
     assert exit_info.value.code == 2

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from rfdnet.config import DetectorConfig
+from rfdnet.model.shape import kl_standard_normal
 
 
 def _masked_mean(values: Tensor, mask: Tensor) -> Tensor:
@@ -102,3 +103,27 @@ def detection_loss(outputs: dict[str, Tensor], batch: dict[str, Tensor], config:
              + config.lambda_obj * l_obj)
     terms.update(total=total, positive_ratio=positive.mean())
     return total, {k: float(v.detach()) for k, v in terms.items()}
+
+
+def shape_loss(outputs: dict[str, Tensor], lambda_seg: float) -> tuple[Tensor, dict[str, float]]:
+    """L_shape of paper Eq. 4 over the kept proposals of positive objectness.
+
+    (1/N_d) sum_i [sum_j CE(o_ij) + KL(q(z_i) || N(0, I))] + lambda_seg L_seg, with L_seg the
+    foreground cross-entropy of the cluster points. -> (L_shape, {term: value}).
+    """
+    positive = outputs["shape_positive"]
+    occupancy = F.binary_cross_entropy_with_logits(
+        outputs["occupancy_logits"], outputs["occupancy_labels"], reduction="none"
+    ).sum(-1)
+    kl = kl_standard_normal(outputs["latent_mean"], outputs["latent_log_std"])
+    seg = F.cross_entropy(outputs["seg_logits"].flatten(0, 2), outputs["seg_labels"].flatten(), reduction="none")
+    seg = seg.view_as(outputs["seg_labels"]).float().mean(-1)
+    l_occ, l_kl, l_seg = _masked_mean(occupancy, positive), _masked_mean(kl, positive), _masked_mean(seg, positive)
+    total = l_occ + l_kl + lambda_seg * l_seg
+    with torch.no_grad():
+        predicted = (outputs["occupancy_logits"] > 0).float()
+        labels = outputs["occupancy_labels"]
+        iou = (predicted * labels).sum(-1) / ((predicted + labels).clamp(max=1).sum(-1) + 1e-6)
+    terms = {"shape": total.item(), "occupancy": l_occ.item(), "kl": l_kl.item(), "seg": l_seg.item(),
+             "occupancy_iou": _masked_mean(iou, positive).item()}
+    return total, terms

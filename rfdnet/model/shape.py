@@ -82,7 +82,9 @@ class SkipPropagationEncoder(nn.Module):
             if i < len(self.blocks) - 1:  # every block but the last sees the pooled context
                 pooled = masked_max(net, foreground).unsqueeze(1).expand_as(net)
                 net = torch.cat([net, pooled], dim=-1)
-        return self.fc_out(F.relu(masked_max(net, foreground)))
+        # No ReLU before the last layer: with one, the pooled features can all turn negative early in
+        # training and every object then gets the same code (seen when overfitting one room).
+        return self.fc_out(masked_max(net, foreground))
 
 
 class LatentEncoder(nn.Module):
@@ -118,9 +120,9 @@ class ConditionalBatchNorm(nn.Module):
         super().__init__()
         self.bn = nn.BatchNorm1d(features, affine=False)
         self.gamma, self.beta = nn.Linear(code_dim, features), nn.Linear(code_dim, features)
-        nn.init.zeros_(self.gamma.weight)
+        # The code modulates from the first step (default weights), around the identity (scale 1,
+        # shift 0): with zero weights the decoder learns to lean on z alone, which is 0 at test.
         nn.init.ones_(self.gamma.bias)
-        nn.init.zeros_(self.beta.weight)
         nn.init.zeros_(self.beta.bias)
 
     def forward(self, x: Tensor, code: Tensor) -> Tensor:

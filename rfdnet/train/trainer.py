@@ -33,7 +33,8 @@ from rfdnet.errors import InputError
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import atomic_path
 from rfdnet.model.detector import VoteNetDetector, postprocess
-from rfdnet.model.losses import detection_loss
+from rfdnet.model.losses import detection_loss, shape_loss
+from rfdnet.model.rfdnet import RfDNet
 from rfdnet.train import distributed as dist_utils
 from rfdnet.train.checkpoint import load_checkpoint, restore_training_state, save_checkpoint
 from rfdnet.train.distributed import DistContext
@@ -62,25 +63,57 @@ class Stage(enum.Enum):
         except ValueError:
             raise InputError(f"unknown stage {name!r}; choose one of {', '.join(s.value for s in cls)}") from None
 
-    def require_built(self) -> None:
-        if self is not Stage.DETECTION:
-            raise InputError(f"stage {self.value} needs the shape branch (not built yet)")
+    @property
+    def has_shapes(self) -> bool:
+        return self is not Stage.DETECTION
 
     def learning_rate(self, config: TrainConfig) -> float:
         return config.lr_pretrain if self is Stage.DETECTION else config.lr_end_to_end
 
 
+def build_model(stage: Stage, config: RfDNetConfig, mean_sizes: np.ndarray) -> nn.Module:
+    """The detector alone for detection pretraining, the whole RfD-Net for the shape stages."""
+    if not stage.has_shapes:
+        return VoteNetDetector(config.detector, mean_sizes)
+    model = RfDNet(config, mean_sizes)
+    model.set_freeze_detector(stage is Stage.COMPLETION)
+    return model
+
+
+def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None:
+    """Start a shape stage from a detection run (detector weights) or a shape-stage run (all)."""
+    state = checkpoint["model"]
+    try:
+        if isinstance(model, RfDNet) and not any(k.startswith("detector.") for k in state):
+            model.detector.load_state_dict(state)
+        else:
+            model.load_state_dict(state)
+    except RuntimeError as exc:
+        first = str(exc).strip().splitlines()[0]
+        raise InputError(f"{path}: weights do not fit this config ({first})") from None
+
+
 def trainable_parameters(model: nn.Module, stage: Stage) -> list[nn.Parameter]:
-    """The parameters `stage` updates; the others are frozen (requires_grad False)."""
-    stage.require_built()
+    """The parameters `stage` updates: completion trains the shape branch on a frozen detector."""
+    if stage is Stage.COMPLETION:
+        return model.shape_parameters()
     return [p for p in model.parameters() if p.requires_grad]
 
 
 def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor], config: RfDNetConfig
                ) -> tuple[Tensor, dict[str, float]]:
-    """The loss terms `stage` trains on -> (total, {term: value})."""
-    stage.require_built()
-    return detection_loss(outputs, batch, config.detector)
+    """The loss `stage` trains on (paper Eq. 3): L_box, lambda L_shape, or L_box + lambda L_shape."""
+    terms: dict[str, float] = {}
+    total = outputs["center"].new_zeros(())
+    if stage is not Stage.COMPLETION:
+        box, terms = detection_loss(outputs, batch, config.detector)
+        total = total + box
+    if stage.has_shapes:
+        shape, shape_terms = shape_loss(outputs, config.shape.lambda_seg)
+        total = total + config.shape.lambda_shape * shape
+        terms.update(shape_terms)
+    terms["total"] = total.item()
+    return total, terms
 
 
 @dataclass
@@ -104,16 +137,21 @@ def train(
     resume: bool = False,
     force: bool = False,
     device: str | None = None,
+    init: str | os.PathLike | None = None,
 ) -> TrainResult:
     """Train `stage` on the train split of `data_root`, validating on its val split, into `run_dir`.
 
     `run_dir` with a checkpoint in it is refused unless `resume` (continue from last.pt) or `force`
     (delete the run's files and start over). `device` is "cpu", "cuda" or None (CUDA if present).
     Under torchrun (RANK / WORLD_SIZE / LOCAL_RANK set) this joins the process group and trains
-    with DistributedDataParallel; `config.train.batch_size` is the global batch.
+    with DistributedDataParallel; `config.train.batch_size` is the global batch. `init`: the
+    checkpoint a shape stage starts from (a detection run's for completion; required unless resuming).
     """
     stage = Stage.parse(stage)
-    stage.require_built()
+    if stage.has_shapes and init is None and not resume:
+        raise InputError(f"stage {stage.value} starts from trained weights: pass --init RUN/best.pt")
+    if init is not None and not Path(init).is_file():
+        raise InputError(f"{init}: no such checkpoint")
     if resume and force:
         raise InputError("resume and force exclude each other: resume continues a run, force starts over")
     ctx = dist_utils.context_from_env()
@@ -127,7 +165,8 @@ def train(
             for name in RUN_FILES:
                 (run_dir / name).unlink(missing_ok=True)
         dist_utils.barrier(ctx)
-        return _fit(config, stage, data_root, run_dir, ctx, torch_device, resume=resume)
+        return _fit(config, stage, data_root, run_dir, ctx, torch_device, resume=resume,
+                    init=None if init is None else Path(init))
     finally:
         if owns_group:
             dist_utils.destroy_process_group()
@@ -162,7 +201,7 @@ def seed_everything(seed: int) -> None:
 
 
 def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx: DistContext,
-         device: torch.device, *, resume: bool) -> TrainResult:
+         device: torch.device, *, resume: bool, init: Path | None = None) -> TrainResult:
     tc = config.train
     seed_everything(tc.seed)
     loader_generator = torch.Generator().manual_seed(tc.seed)
@@ -172,13 +211,19 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         checkpoint = load_checkpoint(run_dir / "last.pt")
         _check_resumable(checkpoint, config, stage, run_dir)
         mean_sizes = checkpoint["mean_sizes"].numpy()
+        initial = None
+    elif init is not None:
+        initial = load_checkpoint(init)
+        mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it
     else:
+        initial = None
         mean_sizes = mean_sizes_from_split(data_root, "train")
 
     dataset_args = dict(
         num_points=config.data.num_points, max_objects=config.data.max_objects, seed=tc.seed,
         mean_sizes=mean_sizes, num_heading_bins=config.detector.num_heading_bins,
         max_rotation=math.radians(config.data.max_rotation_deg), scale_range=config.data.scale_range,
+        num_queries=config.shape.num_queries if stage.has_shapes else 0,
     )
     train_set = SceneDataset(data_root, "train", augment=config.data.augment, **dataset_args)
     val_set = SceneDataset(data_root, "val", augment=False, **dataset_args)
@@ -196,7 +241,10 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         num_workers=tc.num_workers, collate_fn=collate, generator=torch.Generator().manual_seed(tc.seed),
     )
 
-    model = VoteNetDetector(config.detector, mean_sizes).to(device)
+    model = build_model(stage, config, mean_sizes)
+    if initial is not None:
+        load_initial_weights(model, initial, init)
+    model = model.to(device)
     optimizer = torch.optim.Adam(trainable_parameters(model, stage), lr=stage.learning_rate(tc))
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.lr_step_epochs, gamma=tc.lr_decay)
     start_epoch, global_step, best_map = 0, 0, None
@@ -284,7 +332,7 @@ def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Opti
     progress = tqdm(loader, desc=desc, disable=not ctx.is_main, dynamic_ncols=True)
     for batch in progress:
         batch = _to_device(batch, device)
-        outputs = net(batch["points"])
+        outputs = net(batch["points"], batch) if stage.has_shapes else net(batch["points"])
         loss, terms = stage_loss(stage, outputs, batch, config)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()

@@ -1,0 +1,167 @@
+"""RfD-Net: the detector, the spatial transformer and the shape generator as one network.
+
+Training (paper §3-4): the detector proposes boxes; objectness dropout keeps the top N_d; group &
+align moves their points into each box's unit frame; skip propagation encodes them with the
+proposal features into shape codes; the probabilistic decoder predicts occupancy of the assigned
+ground-truth shape's queries. Test: 3D NMS replaces the dropout, z = 0, and MISE + marching cubes
+turn each code into a mesh, placed in the scene by its predicted box.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import trimesh
+from torch import Tensor, nn
+
+from rfdnet.config import RfDNetConfig
+from rfdnet.geometry.transforms import canonical_to_scene
+from rfdnet.mesh.mise import extract_meshes
+from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
+from rfdnet.model.losses import objectness_targets
+from rfdnet.model.shape import Denoiser, LatentEncoder, OccupancyDecoder, SkipPropagationEncoder
+from rfdnet.model.transformer import GroupAndAlign, objectness_dropout
+
+
+def _take(x: Tensor, index: Tensor) -> Tensor:
+    """Rows of x along dim 1. x: (B, K, ...), index: (B, N) -> (B, N, ...)."""
+    return x.gather(1, index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:]))
+
+
+class RfDNet(nn.Module):
+    """points (B, N, 3 + F) -> proposals, and shapes for some of them (see forward / reconstruct)."""
+
+    def __init__(self, config: RfDNetConfig, mean_sizes: np.ndarray):
+        super().__init__()
+        self.config = config
+        sc = config.shape
+        self.detector = VoteNetDetector(config.detector, mean_sizes)
+        self.group_align = GroupAndAlign(sc.group_radius, sc.group_points, sc.align_hidden)
+        self.denoiser = Denoiser(sc.denoiser_hidden)
+        self.encoder = SkipPropagationEncoder(config.detector.aggregation_mlp[-1], sc.code_dim, sc.encoder_hidden)
+        self.latent_encoder = LatentEncoder(sc.code_dim, sc.latent_dim, sc.latent_hidden)
+        self.decoder = OccupancyDecoder(sc.code_dim, sc.latent_dim, sc.decoder_width, sc.decoder_blocks)
+        self.freeze_detector = False
+
+    def set_freeze_detector(self, frozen: bool) -> None:
+        """The completion stage: detector weights fixed and its batch norms in eval mode."""
+        self.freeze_detector = frozen
+        self.detector.requires_grad_(not frozen)
+        self.train(self.training)
+
+    def train(self, mode: bool = True) -> "RfDNet":
+        super().train(mode)
+        if self.freeze_detector:
+            self.detector.eval()
+        return self
+
+    def shape_parameters(self) -> list[nn.Parameter]:
+        modules = (self.group_align, self.denoiser, self.encoder, self.latent_encoder, self.decoder)
+        return [p for m in modules for p in m.parameters()]
+
+    def encode(self, points: Tensor, boxes: Tensor, proposal_features: Tensor) -> dict[str, Tensor]:
+        """Group & align + skip propagation for chosen boxes.
+
+        points: (B, N, 3) scene; boxes: (B, P, 7); proposal_features: (B, P, D_p) ->
+        aligned (B, P, M, 3), cluster_index (B, P, M), seg_logits (B, P, M, 2), code (B, P, D_s).
+        """
+        b, p = boxes.shape[:2]
+        aligned, cluster = self.group_align(points, boxes)
+        flat = aligned.reshape(b * p, -1, 3)
+        seg_logits = self.denoiser(flat)
+        foreground = seg_logits.argmax(-1) == 1
+        code = self.encoder(flat, proposal_features.reshape(b * p, -1), foreground)
+        return {
+            "aligned": aligned,
+            "cluster_index": cluster,
+            "seg_logits": seg_logits.reshape(b, p, -1, 2),
+            "code": code.reshape(b, p, -1),
+        }
+
+    def forward(self, points: Tensor, targets: dict[str, Tensor] | None = None) -> dict[str, Tensor]:
+        """Detector outputs; with `targets` (a training batch) also the shape branch on the top N_d.
+
+        targets needs center_label (B, G, 3), box_label_mask (B, G), occupancy_points (B, G, Q, 3),
+        occupancies (B, G, Q) and instance_ids (B, N). Adds, with P = N_d: shape_assignment (B, P)
+        (ground-truth object of each kept proposal), shape_positive (B, P), seg_logits (B, P, M, 2),
+        seg_labels (B, P, M), occupancy_logits / occupancy_labels (B, P, Q), latent_mean /
+        latent_log_std (B, P, L).
+        """
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze_detector):
+            out = self.detector(points)
+        if targets is None:
+            return out
+        sc = self.config.shape
+        objectness = F.softmax(out["objectness_logits"], dim=-1)[..., 1]
+        keep = objectness_dropout(objectness.detach(), sc.num_proposals)
+        # Box parameters reach the shape branch as a fixed frame; (ΔR, Δc) learns the correction.
+        boxes = _take(decode_boxes(out), keep).detach()
+        features = _take(out["proposal_features"].transpose(1, 2), keep)
+        enc = self.encode(points[..., :3], boxes, features)
+
+        label, _, assignment = objectness_targets(_take(out["aggregated_xyz"], keep), targets["center_label"],
+                                                  targets["box_label_mask"].float(), self.config.detector)
+        queries = _take(targets["occupancy_points"], assignment)
+        occupancies = _take(targets["occupancies"], assignment)
+        b, p = keep.shape
+        flat_q, flat_o = queries.reshape(b * p, -1, 3), occupancies.reshape(b * p, -1)
+        code = enc["code"].reshape(b * p, -1)
+        mean, log_std = self.latent_encoder(flat_q, flat_o, code)
+        # Sampled in training (the reparameterisation trick); z = 0 in eval, as at test time.
+        z = mean + torch.exp(log_std) * torch.randn_like(mean) if self.training else torch.zeros_like(mean)
+        logits = self.decoder(flat_q, z, code)
+
+        instance = targets["instance_ids"].gather(1, enc["cluster_index"].reshape(b, -1)).reshape(b, p, -1)
+        out.update(
+            shape_assignment=assignment,
+            shape_positive=label.float(),
+            seg_logits=enc["seg_logits"],
+            seg_labels=(instance == assignment.unsqueeze(-1)).long(),
+            occupancy_logits=logits.reshape(b, p, -1),
+            occupancy_labels=occupancies,
+            latent_mean=mean.reshape(b, p, -1),
+            latent_log_std=log_std.reshape(b, p, -1),
+        )
+        return out
+
+    @torch.no_grad()
+    def reconstruct(self, points: Tensor, per_class: bool = False, score_threshold: float = 0.0,
+                    upsampling_steps: int | None = None) -> list[dict]:
+        """Test-time RfD-Net: 3D NMS, shape codes with z = 0, MISE meshes placed by the boxes.
+
+        points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
+        "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame] (M,)}; rows that share a
+        proposal (per_class) share its mesh. upsampling_steps: MISE refinements of the 32^3 grid
+        (default from the config: 2 -> 128^3).
+        """
+        sc = self.config.shape
+        steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
+        out = self.detector(points)
+        detections = postprocess(out, nms_iou=self.config.detector.nms_iou, per_class=per_class,
+                                 score_threshold=score_threshold)
+        all_boxes = decode_boxes(out)
+        for b, det in enumerate(detections):
+            unique, inverse = np.unique(det["proposals"], return_inverse=True)
+            det["meshes"] = []
+            if len(unique) == 0:
+                continue
+            index = torch.as_tensor(unique, device=points.device)[None]
+            boxes = _take(all_boxes[b:b + 1], index)
+            features = _take(out["proposal_features"][b:b + 1].transpose(1, 2), index)
+            code = self.encode(points[b:b + 1, :, :3], boxes, features)["code"][0]
+            folded = self.decoder.fold(code)
+            meshes, _ = extract_meshes(
+                lambda p, o: self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu(),
+                len(unique), sc.mesh_resolution0, steps, sc.mesh_threshold,
+            )
+            placed = [place_mesh(m, box) for m, box in zip(meshes, boxes[0].cpu().numpy())]
+            det["meshes"] = [placed[i] for i in inverse]
+        return detections
+
+
+def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
+    """A canonical-frame mesh in the scene: scale -> rotate(heading) -> translate(centre)."""
+    if mesh.is_empty:
+        return mesh
+    return trimesh.Trimesh(canonical_to_scene(mesh.vertices, box), mesh.faces, process=False)

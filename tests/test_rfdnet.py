@@ -1,0 +1,153 @@
+"""The whole network: detection + group & align + skip propagation + occupancy decoder + meshes."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from rfdnet.classes import REFERENCE_MEAN_SIZES
+from rfdnet.config import DetectorConfig, RfDNetConfig, ShapeConfig
+from rfdnet.data.dataset import SceneDataset, collate
+from rfdnet.data.scene import Scene, load_shape_mesh, save_scene, save_shape, scene_path, write_meta, write_split
+from rfdnet.data.shape_sampling import surface_points
+from rfdnet.data.synth.furniture import make_furniture
+from rfdnet.eval.completion import mesh_iou
+from rfdnet.eval.detection import evaluate_detections
+from rfdnet.geometry.transforms import canonical_to_scene
+from rfdnet.model.losses import detection_loss, shape_loss
+from rfdnet.model.rfdnet import RfDNet, place_mesh
+
+DETECTOR = DetectorConfig(
+    sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
+    sa_mlps=((16, 16, 32), (32, 32, 64), (32, 32, 64), (32, 32, 64)), fp_mlps=((64, 64), (64, 64)),
+    vote_mlp=(64, 64), num_proposals=128, aggregation_mlp=(32, 32, 32), proposal_mlp=(32, 32),
+)
+SHAPE = ShapeConfig(num_proposals=16, group_radius=1.2, group_points=128, align_hidden=32, denoiser_hidden=32,
+                    code_dim=64, encoder_hidden=64, latent_dim=8, latent_hidden=32, decoder_width=64,
+                    num_queries=256, mesh_resolution0=16, mesh_upsampling_steps=1)
+CONFIG = RfDNetConfig(detector=DETECTOR, shape=SHAPE)
+
+
+def _write_room(root):
+    """One room: a floor, a table and a chair from the procedural generators, as surface points."""
+    rng = np.random.default_rng(0)
+    floor = np.column_stack([rng.uniform(-2, 2, (800, 2)), rng.normal(0, 0.005, 800)])
+    points, instances, boxes, classes, ids = [floor], [np.full(800, -1)], [], [], []
+    for k, (class_id, xy, heading) in enumerate([(0, (-0.8, 0.3), 0.4), (1, (0.9, -0.5), 2.0)]):
+        shape = make_furniture(class_id, rng)
+        box = np.array([*xy, shape.size[2] / 2, *shape.size, heading])
+        save_shape(root, f"s{k}", shape.samples, shape.mesh)
+        points.append(canonical_to_scene(surface_points(shape.mesh, 900, rng), box))
+        instances.append(np.full(900, k))
+        boxes.append(box), classes.append(class_id), ids.append(f"s{k}")
+    instances = np.concatenate(instances)
+    scene = Scene(np.concatenate(points), instances, np.where(instances >= 0, np.array(classes)[instances], -1),
+                  boxes, classes, ids)
+    save_scene(scene_path(root, "room"), scene)
+    for split in ("train", "val", "test"):
+        write_split(root, split, ["room"])
+    write_meta(root, "test", {})
+    return scene
+
+
+@pytest.fixture
+def one_thread():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
+    _write_room(tmp_path)
+    batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
+    torch.manual_seed(0)
+    model = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
+    out = model(batch["points"], batch)
+    assert out["occupancy_logits"].shape == (1, 16, 256) and out["seg_logits"].shape == (1, 16, 128, 2)
+    total, terms = shape_loss(out, SHAPE.lambda_seg)
+    assert torch.isfinite(total) and set(terms) >= {"occupancy", "kl", "seg", "occupancy_iou"}
+    total.backward()
+    assert model.decoder.fc_out.weight.grad is not None
+    # The completion stage leaves the detector fixed: no gradient reaches it.
+    frozen = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
+    frozen.set_freeze_detector(True)
+    frozen.train()
+    assert not frozen.detector.training and frozen.decoder.training
+    shape_loss(frozen(batch["points"], batch), SHAPE.lambda_seg)[0].backward()
+    assert all(p.grad is None for p in frozen.detector.parameters())
+
+
+def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
+    """Boxes to mAP@0.5 > 0.9 and meshes that overlap the true shapes, from one scene, on a CPU.
+
+    The paper's stages in miniature: the detector first, then the shape branch on the fixed detector.
+    """
+    scene = _write_room(tmp_path)
+    dataset = SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)
+    torch.manual_seed(0)
+    model = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
+    fixed = dataset[0]  # one scan sample throughout; fresh occupancy queries each step
+    first = collate([fixed])
+    optimizer = torch.optim.Adam(model.detector.parameters(), lr=1e-2)
+    for _ in range(300):
+        loss, _ = detection_loss(model(first["points"]), first, DETECTOR)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    model.set_freeze_detector(True)
+    model.train()
+    steps = 300
+    optimizer = torch.optim.Adam(model.shape_parameters(), lr=5e-3)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, steps)
+    for step in range(steps):
+        dataset.set_epoch(step)
+        queries = dataset[0]
+        batch = collate([fixed | {k: queries[k] for k in ("occupancy_points", "occupancies")}])
+        out = model(batch["points"], batch)
+        loss, terms = shape_loss(out, SHAPE.lambda_seg)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        schedule.step()
+    assert set(out["shape_assignment"][0].tolist()) == {0, 1}, "both objects reach the shape branch"
+    assert terms["occupancy_iou"] > 0.7, terms
+
+    model.eval()
+    result = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    truth = [{"boxes": scene.boxes, "classes": scene.box_classes}]
+    assert evaluate_detections([result], truth)[0.5]["mAP"] > 0.9
+    ious = []
+    for k in range(scene.num_objects):
+        found = np.flatnonzero(result["classes"] == scene.box_classes[k])
+        mesh = result["meshes"][found[0]]
+        assert mesh.is_watertight
+        gt = place_mesh(load_shape_mesh(tmp_path, scene.shape_ids[k]), scene.boxes[k])
+        ious.append(mesh_iou(mesh, gt, voxel_size=0.03))
+    # A 32^3 mesh of a tiny decoder after 300 steps: the table comes out (measured 0.42), the
+    # thin-legged chair as a rough blob in the right place (0.18).
+    assert min(ious) > 0.1 and np.mean(ious) > 0.25, ious
+
+
+def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one_thread):
+    from rfdnet.config import DataConfig, TrainConfig
+    from rfdnet.train import train
+    from rfdnet.train.metrics_log import read_records
+
+    _write_room(tmp_path / "data")
+    config = dataclasses.replace(
+        CONFIG, data=DataConfig(num_points=2048, augment=True),
+        train=TrainConfig(epochs=1, batch_size=1, num_workers=0, val_every=1),
+    )
+    train(config, "detection", tmp_path / "data", tmp_path / "det", device="cpu")
+    for stage, init in (("completion", tmp_path / "det" / "last.pt"), ("joint", tmp_path / "completion" / "last.pt")):
+        result = train(config, stage, tmp_path / "data", tmp_path / stage, device="cpu", init=init)
+        record = read_records(tmp_path / stage / "metrics.jsonl")[-1]
+        assert {"occupancy", "kl", "seg"} <= set(record["train"]) and "val" in record
+        assert result.epoch == 1
+    # The completion stage kept the detector it started from.
+    det = torch.load(tmp_path / "det" / "last.pt", weights_only=True)["model"]
+    completion = torch.load(tmp_path / "completion" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(det[k], completion[f"detector.{k}"]) for k in det)
