@@ -26,15 +26,6 @@ TINY = DetectorConfig(
 OVERFIT = dataclasses.replace(TINY, num_proposals=128)
 
 
-@pytest.fixture
-def one_thread():
-    """A fixed thread count, so a training run takes the same path on every machine."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     path = tmp_path_factory.mktemp("boxes")

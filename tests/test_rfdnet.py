@@ -51,14 +51,6 @@ def _write_room(root):
     return scene
 
 
-@pytest.fixture
-def one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
-
-
 def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
     _write_room(tmp_path)
     batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])

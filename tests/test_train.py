@@ -20,6 +20,8 @@ from rfdnet.train.checkpoint import (
 )
 from rfdnet.train.metrics_log import append_record, plot_curves, read_records, truncate_records
 
+pytestmark = pytest.mark.usefixtures("one_thread")
+
 TINY_DETECTOR = DetectorConfig(
     sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
     sa_mlps=((16, 16, 32), (32, 32, 32), (32, 32, 32), (32, 32, 32)), fp_mlps=((32, 32), (32, 32)),
@@ -60,15 +62,6 @@ def write_tiny_root(root, num_train: int = 3, num_val: int = 2, seed: int = 0):
     write_split(root, "test", [])
     write_meta(root, "test scenes", {"seed": seed})
     return root
-
-
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """Tensors this small gain nothing from intra-op threads, and spinning threads slow a shared CPU."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(threads)
 
 
 @pytest.fixture(scope="module")
