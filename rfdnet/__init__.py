@@ -3,4 +3,17 @@
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 
 __version__ = "0.1.0"
-__all__ = ["CLASS_NAMES", "NUM_CLASSES", "__version__"]
+__all__ = ["CLASS_NAMES", "NUM_CLASSES", "DetectedObject", "RfDNet", "__version__", "load_model"]
+
+
+def __getattr__(name: str):
+    # The network imports torch; `rfdnet` itself stays light for the commands that do not need it.
+    if name in ("load_model", "DetectedObject"):
+        from rfdnet import api
+
+        return getattr(api, name)
+    if name == "RfDNet":
+        from rfdnet.model.rfdnet import RfDNet
+
+        return RfDNet
+    raise AttributeError(f"module 'rfdnet' has no attribute {name!r}")

@@ -129,6 +129,28 @@ def _cmd_shapes_import(args: argparse.Namespace) -> None:
     import_library(Path(args.out), items, workers=args.workers, force=args.force)
 
 
+def _cmd_infer(args: argparse.Namespace) -> None:
+    from rfdnet.infer import run_infer
+
+    run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
+              score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
+              force=args.force)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> None:
+    from rfdnet.evaluate import evaluate_model
+
+    evaluate_model(args.data, args.split, args.weights, out=args.out, resolution=args.resolution,
+                   ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force)
+
+
+def _cmd_export_weights(args: argparse.Namespace) -> None:
+    from rfdnet.weights import export_checkpoint
+
+    stages = export_checkpoint(args.checkpoint, args.out)
+    print(f"wrote {args.out} (stages: {', '.join(stages)})")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -171,6 +193,40 @@ def build_parser() -> argparse.ArgumentParser:
                    help="checkpoint a shape stage starts from: a detection run's best.pt for completion, "
                         "a completion run's for joint")
     p.set_defaults(func=_cmd_train)
+
+    p = sub.add_parser("infer", help="detect and reconstruct the objects of a scan (PLY, OBJ, OFF, NPY, NPZ, XYZ, PCD)")
+    p.add_argument("input", help="point cloud file, metres")
+    p.add_argument("--out", required=True, help="output folder: detections.json, meshes/, scene.glb, render.png, "
+                                                "viewer.html")
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
+                   help="mesh grid (MISE from 32^3; default 128)")
+    p.add_argument("--score-threshold", type=_unit_float, default=0.5,
+                   help="keep objects scoring above it, objectness x class probability (default 0.5)")
+    p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the scan (default z)")
+    p.add_argument("--scale", type=float, default=None, help="multiply the points, e.g. 0.001 for millimetres")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_infer)
+
+    p = sub.add_parser("evaluate", help="detection, completion and reconstruction metrics of weights on a split")
+    p.add_argument("--data", required=True, help="dataset root")
+    p.add_argument("--split", default="test", choices=("train", "val", "test"), help="default test")
+    p.add_argument("--weights", required=True, help="weights file (rfdnet export-weights)")
+    p.add_argument("--out", default=None, help="metrics JSON to write")
+    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
+                   help="mesh grid (MISE from 32^3; default 128)")
+    p.add_argument("--ap-mode", choices=("voc07", "area"), default="voc07",
+                   help="voc07: 11-point AP, the paper's tables (default); area: VoteNet / mmdetection3d")
+    p.add_argument("--max-scenes", type=_positive_int, default=None, help="evaluate the first N scenes only")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("export-weights", help="turn a training checkpoint into a weights file (.safetensors)")
+    p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`")
+    p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
+    p.set_defaults(func=_cmd_export_weights)
 
     p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")
     datasets = p.add_subparsers(dest="dataset", required=True, parser_class=_Parser)

@@ -1,0 +1,188 @@
+"""`rfdnet evaluate`: the paper's three tables for a weights file on a split of a dataset root.
+
+- detection (Table 2 style): VoteNet's evaluation detections (every proposal surviving 3D NMS once
+  per class, scored objectness x class probability) against the GT boxes, mAP at box IoU 0.25 / 0.5;
+- completion (Table 1): the same detections with their meshes, mAP at mesh IoU 0.25 / 0.5, meshes
+  voxelised at 4.7 cm (GT meshes: shapes/<id>.ply placed by the GT boxes);
+- reconstruction (Table 3): every GT object with a same-class detection at box IoU >= 0.5 takes the
+  highest-scoring one; its mesh, brought into the predicted box's canonical frame, is compared with
+  the GT canonical mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the GT box
+  diagonal, `fscore` = F-score at 1%). Averages over matched objects; null when none matched.
+
+Points per scene: the config's num_points, drawn with a fixed seed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+from tqdm import tqdm
+
+from rfdnet.api import resolve_device, upsampling_steps
+from rfdnet.classes import CLASS_NAMES
+from rfdnet.data.dataset import add_height, sample_indices
+from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
+from rfdnet.errors import InputError
+from rfdnet.eval.ap import AP_MODES
+from rfdnet.eval.completion import evaluate_completion
+from rfdnet.eval.detection import evaluate_detections
+from rfdnet.eval.reconstruction import reconstruction_metrics
+from rfdnet.fileio import write_text
+from rfdnet.geometry.boxes import iou_3d
+from rfdnet.geometry.transforms import scene_to_canonical
+from rfdnet.model.rfdnet import RfDNet, place_mesh
+from rfdnet.weights import load_weights
+
+IOU_THRESHOLDS = (0.25, 0.5)
+RECONSTRUCTION_MIN_IOU = 0.5
+RECONSTRUCTION_KEYS = ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore", "fscore@0.01", "fscore@0.02")
+RECONSTRUCTION_RULE = ("each GT object with a same-class detection at box IoU >= 0.5 takes the highest-scoring "
+                       "one; meshes compared in the canonical frames of their own boxes")
+FSCORE_RULE = "fscore = F-score at 1% of the GT box diagonal (fscore@0.02: at 2%)"
+
+
+def evaluate_model(
+    data_root: str | os.PathLike,
+    split: str,
+    weights: str | os.PathLike,
+    out: str | os.PathLike | None = None,
+    resolution: int | None = None,
+    ap_mode: str = "voc07",
+    max_scenes: int | None = None,
+    device: str = "cpu",
+    force: bool = False,
+) -> dict:
+    """Evaluate weights file `weights` on `split` of `data_root`; write JSON to `out` (if given)
+    atomically, print the table, and -> the metrics document (see the module docstring)."""
+    start = time.perf_counter()
+    if ap_mode not in AP_MODES:
+        raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
+    if out is not None and Path(out).is_dir():
+        raise InputError(f"{out}: is a folder; name a .json file")
+    if out is not None and Path(out).exists() and not force:
+        raise InputError(f"{out}: exists; pass --force to overwrite")
+    scene_ids = read_split(data_root, split)[:max_scenes]
+    if not scene_ids:
+        raise InputError(f"{data_root}: split {split!r} has no scenes")
+    network = load_weights(weights, resolve_device(device))
+    steps = upsampling_steps(network.config, resolution)
+
+    predictions, truths = [], []
+    for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
+        scene = load_scene(scene_path(data_root, scene_id))
+        predictions.append(predict_scene(network, scene, index, steps))
+        truths.append(ground_truth(data_root, scene))
+    metrics = assemble_metrics(data_root, predictions, truths, ap_mode)
+    metrics.update(split=split, weights=str(weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
+    if out is not None:
+        write_text(out, json.dumps(metrics, indent=2) + "\n")
+    print(format_metrics(metrics))
+    where = f"; wrote {out}" if out is not None else ""
+    print(f"{len(scene_ids)} scenes of {split} in {time.perf_counter() - start:.1f} s{where}")
+    return metrics
+
+
+def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> dict:
+    """The evaluation detections of one scene: per-class proposals, threshold 0, with meshes.
+
+    Points: num_points of the scan, drawn with seed `index` (the same on every run).
+    """
+    config = network.config
+    if len(scene.points) == 0:
+        raise InputError(f"scene {index}: no points")
+    choice = sample_indices(len(scene.points), config.data.num_points, np.random.default_rng(index))
+    features = add_height(scene.points[choice])[:, :3 + config.detector.num_input_features]
+    device = next(network.parameters()).device
+    points = torch.from_numpy(features)[None].to(device)
+    return network.reconstruct(points, per_class=True, score_threshold=0.0, upsampling_steps=steps)[0]
+
+
+def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
+    """GT of one scene: boxes (G, 7), classes (G,), shape_ids (G,), meshes placed by the boxes."""
+    meshes = [place_mesh(load_shape_mesh(data_root, sid), box) for sid, box in zip(scene.shape_ids, scene.boxes)]
+    return {"boxes": scene.boxes, "classes": scene.box_classes, "shape_ids": list(scene.shape_ids),
+            "meshes": meshes}
+
+
+def assemble_metrics(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict], ap_mode: str) -> dict:
+    """The metrics document from per-scene predictions (reconstruct's dicts) and ground_truth dicts."""
+    detection = evaluate_detections(predictions, truths, IOU_THRESHOLDS, ap_mode)
+    completion = evaluate_completion(predictions, truths, IOU_THRESHOLDS, ap_mode)
+    reconstruction, matched, total = reconstruction_summary(data_root, predictions, truths)
+    return {
+        "ap_mode": ap_mode,
+        "detection": _map_section(detection),
+        "completion": _map_section(completion),
+        "reconstruction": reconstruction,
+        "counts": {"scenes": len(truths), "gt_objects": total, "reconstructed_objects": matched},
+        "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
+                  "completion_voxel_size_m": 0.047},
+    }
+
+
+def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict]
+                           ) -> tuple[dict, int, int]:
+    """Table-3 metrics averaged over the GT objects matched by a detection; -> (metrics, matched, total)."""
+    rng = np.random.default_rng(0)
+    rows, total = [], 0
+    for pred, gt in zip(predictions, truths):
+        total += len(gt["boxes"])
+        if len(pred["boxes"]) == 0 or len(gt["boxes"]) == 0:
+            continue
+        overlaps = iou_3d(np.asarray(pred["boxes"], np.float64), np.asarray(gt["boxes"], np.float64))
+        for g, (box, class_id, shape_id) in enumerate(zip(gt["boxes"], gt["classes"], gt["shape_ids"])):
+            candidates = np.flatnonzero((pred["classes"] == class_id) & (overlaps[:, g] >= RECONSTRUCTION_MIN_IOU))
+            if len(candidates) == 0:
+                continue
+            best = candidates[np.argmax(pred["scores"][candidates])]
+            canonical = _canonical_mesh(pred["meshes"][best], pred["boxes"][best])
+            metrics = reconstruction_metrics(canonical, load_shape_mesh(data_root, shape_id), box[3:6],
+                                             load_shape(data_root, shape_id).surface, rng)
+            metrics["fscore"] = metrics["fscore@0.01"]
+            rows.append(metrics)
+    if not rows:
+        return {key: None for key in RECONSTRUCTION_KEYS}, 0, total
+    return {key: float(np.mean([r[key] for r in rows])) for key in RECONSTRUCTION_KEYS}, len(rows), total
+
+
+def _canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
+    """Undo place_mesh: a scene-frame mesh in the canonical frame of `box`."""
+    if mesh.is_empty:
+        return mesh
+    return trimesh.Trimesh(scene_to_canonical(mesh.vertices, box), mesh.faces, process=False)
+
+
+def _map_section(result: dict[float, dict]) -> dict:
+    """{threshold: {"mAP", "AP", "AR"}} -> {"mAP@0.25", "mAP@0.5", "per_class": {name: {"AP@0.25", ...}}}."""
+    section = {f"mAP@{t:g}": float(result[t]["mAP"]) for t in IOU_THRESHOLDS}
+    names = [n for n in CLASS_NAMES if n in result[IOU_THRESHOLDS[0]]["AP"]]
+    section["per_class"] = {
+        name: {f"{kind}@{t:g}": float(result[t][kind][name]) for kind in ("AP", "AR") for t in IOU_THRESHOLDS}
+        for name in names
+    }
+    return section
+
+
+def format_metrics(metrics: dict) -> str:
+    """The terminal table: per-class AP of detection and completion, then mAP and Table-3 values."""
+    det, comp = metrics["detection"], metrics["completion"]
+    lines = [f"AP ({metrics['ap_mode']})   detection @0.25  @0.5   completion @0.25  @0.5"]
+    for name in CLASS_NAMES:
+        if name in det["per_class"]:
+            d, c = det["per_class"][name], comp["per_class"].get(name, {})
+            lines.append(f"{name:<12} {d['AP@0.25']:>15.4f} {d['AP@0.5']:>6.4f} "
+                         f"{c.get('AP@0.25', 0.0):>16.4f} {c.get('AP@0.5', 0.0):>6.4f}")
+    lines.append(f"{'mAP':<12} {det['mAP@0.25']:>15.4f} {det['mAP@0.5']:>6.4f} "
+                 f"{comp['mAP@0.25']:>16.4f} {comp['mAP@0.5']:>6.4f}")
+    rec, counts = metrics["reconstruction"], metrics["counts"]
+    values = "  ".join(f"{k} {'n/a' if rec[k] is None else f'{rec[k]:.4f}'}" for k in RECONSTRUCTION_KEYS[:5])
+    lines.append(f"reconstruction ({counts['reconstructed_objects']} of {counts['gt_objects']} GT objects "
+                 f"matched at box IoU >= 0.5): {values}")
+    lines.append(f"  {FSCORE_RULE}")
+    return "\n".join(lines)

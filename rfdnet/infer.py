@@ -1,0 +1,70 @@
+"""`rfdnet infer`: one scan in, its objects out, as files a user opens (contract).
+
+The output folder holds `detections.json` (rfdnet.viz.export layout, `"input"` = the scan's path),
+`meshes/<k>_<class>.ply` in the scene frame, `scene.glb` (scan + meshes), `render.png` (oblique
+and top views) and `viewer.html` (offline, interactive). It appears whole or not at all.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model, resolve_device
+from rfdnet.data.io import atomic_output_dir, check_output_dir, read_points
+from rfdnet.viz.export import write_detections_json, write_scene_glb
+from rfdnet.viz.render import render_prediction
+from rfdnet.viz.viewer import write_viewer
+
+OUTPUT_FILES = ("detections.json", "scene.glb", "render.png", "viewer.html")
+
+
+def run_infer(
+    input_path: str | os.PathLike,
+    out: str | os.PathLike,
+    weights: str | os.PathLike | None = None,
+    resolution: int | None = None,
+    score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+    up: str = "z",
+    scale: float | None = None,
+    device: str = "cpu",
+    force: bool = False,
+) -> list[DetectedObject]:
+    """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
+
+    Everything a user can get wrong (output folder, device, scan file, weights) is checked before
+    the network runs, and raises InputError. -> the objects, by descending score.
+    """
+    start = time.perf_counter()
+    check_output_dir(out, force)
+    resolve_device(device)
+    points = read_points(input_path, up=up, scale=scale)
+    model = load_model(weights, device)
+    objects = model.predict(points, resolution=resolution, score_threshold=score_threshold)
+    title = f"{Path(input_path).name}: {len(objects)} objects (score > {score_threshold:g})"
+    with atomic_output_dir(out, force) as tmp:
+        write_detections_json(tmp / "detections.json", str(input_path), objects)
+        write_scene_glb(tmp / "scene.glb", points, [o.mesh for o in objects], [o.class_id for o in objects])
+        render_prediction(points, np.array([o.box for o in objects]).reshape(-1, 7),
+                          np.array([o.class_id for o in objects], dtype=np.int64), [o.mesh for o in objects],
+                          tmp / "render.png", title=title)
+        write_viewer(tmp / "viewer.html", points, objects, title=title)
+    print(format_objects(objects))
+    print(f"{len(points)} points, {len(objects)} objects; wrote {out}/ "
+          f"({', '.join(OUTPUT_FILES)}, meshes/) in {time.perf_counter() - start:.1f} s")
+    return objects
+
+
+def format_objects(objects: list[DetectedObject]) -> str:
+    """The terminal table of a prediction: one row per object."""
+    lines = [f"{'#':>3}  {'class':<10} {'score':>5}  {'centre (m)':<22} {'size (m)':<20} heading  mesh"]
+    for k, obj in enumerate(objects):
+        centre = ", ".join(f"{v:5.2f}" for v in obj.box[:3])
+        size = ", ".join(f"{v:4.2f}" for v in obj.box[3:6])
+        faces = f"{len(obj.mesh.faces)} faces" if obj.mesh is not None else "none"
+        lines.append(f"{k:>3}  {obj.class_name:<10} {obj.score:5.2f}  {centre:<22} {size:<20} {obj.box[6]:+.2f}    "
+                     f"{faces}")
+    return "\n".join(lines)

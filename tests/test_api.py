@@ -1,0 +1,206 @@
+"""Weights files (save, load, export from a checkpoint) and the Python API: load_model / predict."""
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from rfdnet.classes import CLASS_NAMES, REFERENCE_MEAN_SIZES
+from rfdnet.config import DataConfig, DetectorConfig, RfDNetConfig, ShapeConfig, config_to_dict
+from rfdnet.data.scene import Scene, save_scene, save_shape, scene_path, write_meta, write_split
+from rfdnet.data.shape_sampling import surface_points
+from rfdnet.data.synth.furniture import make_furniture
+from rfdnet.errors import InputError
+from rfdnet.geometry.transforms import canonical_to_scene, scene_to_canonical
+from rfdnet.model.rfdnet import RfDNet
+from rfdnet.weights import export_checkpoint, load_weights, read_metadata, save_weights
+
+TINY = RfDNetConfig(
+    detector=DetectorConfig(
+        sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
+        sa_mlps=((8, 8, 16), (16, 16, 32), (16, 16, 32), (16, 16, 32)), fp_mlps=((32, 32), (32, 32)),
+        vote_mlp=(32,), num_proposals=16, aggregation_mlp=(16, 16, 32), proposal_mlp=(32,),
+    ),
+    data=DataConfig(num_points=1024),
+    shape=ShapeConfig(group_points=64, align_hidden=16, denoiser_hidden=16, code_dim=32, encoder_hidden=32,
+                      latent_dim=8, latent_hidden=16, decoder_width=32, decoder_blocks=2,
+                      mesh_resolution0=32, mesh_upsampling_steps=0),
+)
+CONFIDENT_CLASS = 1  # chair
+
+
+def tiny_model(seed: int = 0) -> RfDNet:
+    """A random tiny RfD-Net made to find objects: every proposal a confident chair whose box is its
+    vote cluster's centre and the chair mean size, and an occupancy field full over the whole cube."""
+    torch.manual_seed(seed)
+    model = RfDNet(TINY, REFERENCE_MEAN_SIZES).eval()
+    head = model.detector.head
+    with torch.no_grad():
+        head.out.weight.zero_()
+        head.out.bias.zero_()
+        head.out.bias[:2] = torch.tensor([-8.0, 8.0])  # objectness
+        sem_start = head.output_dim - head.nc
+        size_start = 2 + 3 + 2 * head.nh
+        head.out.bias[sem_start + CONFIDENT_CLASS] = 8.0
+        head.out.bias[size_start + CONFIDENT_CLASS] = 8.0
+        model.decoder.fc_out.weight.zero_()
+        model.decoder.fc_out.bias.fill_(5.0)
+    return model
+
+
+def write_tiny_weights(path) -> None:
+    save_weights(path, tiny_model())
+
+
+def write_dataset(root, num_scenes: int = 2, split: str = "test") -> list[Scene]:
+    """Rooms of a floor and two procedural objects (a table and a chair), as surface points."""
+    rng = np.random.default_rng(0)
+    scenes, ids = [], []
+    for s in range(num_scenes):
+        floor = np.column_stack([rng.uniform(-2, 2, (600, 2)), rng.normal(0, 0.005, 600)])
+        points, instances, boxes, classes, shape_ids = [floor], [np.full(600, -1)], [], [], []
+        for k, (class_id, xy) in enumerate([(0, (-0.8, 0.4)), (1, (0.9, -0.5))]):
+            shape = make_furniture(class_id, rng)
+            box = np.array([*xy, shape.size[2] / 2, *shape.size, rng.uniform(-np.pi, np.pi)])
+            shape_id = f"s{s}_{k}"
+            save_shape(root, shape_id, shape.samples, shape.mesh)
+            points.append(canonical_to_scene(surface_points(shape.mesh, 500, rng), box))
+            instances.append(np.full(500, k))
+            boxes.append(box), classes.append(class_id), shape_ids.append(shape_id)
+        instances = np.concatenate(instances)
+        scene = Scene(np.concatenate(points), instances,
+                      np.where(instances >= 0, np.array(classes)[instances], -1), boxes, classes, shape_ids)
+        save_scene(scene_path(root, f"room{s}"), scene)
+        scenes.append(scene)
+        ids.append(f"room{s}")
+    for name in ("train", "val", "test"):
+        write_split(root, name, ids if name == split else [])
+    write_meta(root, "test", {})
+    return scenes
+
+
+def test_weights_round_trip_keeps_every_tensor(tmp_path):
+    model = tiny_model()
+    save_weights(tmp_path / "w.safetensors", model, stages=("detection", "completion"))
+    loaded = load_weights(tmp_path / "w.safetensors")
+    assert not loaded.training and not loaded.decoder.training
+    assert config_to_dict(loaded.config) == config_to_dict(TINY)
+    original, restored = model.state_dict(), loaded.state_dict()
+    assert original.keys() == restored.keys()
+    assert all(torch.equal(original[k], restored[k]) for k in original)
+    meta = read_metadata(tmp_path / "w.safetensors")
+    assert meta["stages"] == ["detection", "completion"]
+    np.testing.assert_array_equal(meta["mean_sizes"], REFERENCE_MEAN_SIZES)
+
+
+def test_weights_from_a_detection_checkpoint_keep_the_shape_branch_at_init(tmp_path):
+    torch.manual_seed(1)
+    detector = RfDNet(TINY, REFERENCE_MEAN_SIZES).detector
+    checkpoint = {"format_version": 1, "model": detector.state_dict(), "stage": "detection", "epoch": 3,
+                  "best_map": 0.25, "config": config_to_dict(TINY),
+                  "mean_sizes": torch.as_tensor(REFERENCE_MEAN_SIZES)}
+    torch.save(checkpoint, tmp_path / "best.pt")
+    assert export_checkpoint(tmp_path / "best.pt", tmp_path / "det.safetensors") == ["detection"]
+    loaded = load_weights(tmp_path / "det.safetensors")
+    state = loaded.detector.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in detector.state_dict().items())
+    meta = read_metadata(tmp_path / "det.safetensors")
+    assert meta["stages"] == ["detection"] and meta["training"]["epoch"] == 3
+    # A whole-model checkpoint of a shape stage brings the shape branch too.
+    full = tiny_model(seed=2)
+    torch.save(checkpoint | {"model": full.state_dict(), "stage": "completion"}, tmp_path / "last.pt")
+    assert export_checkpoint(tmp_path / "last.pt", tmp_path / "c.safetensors") == ["detection", "completion"]
+    assert torch.equal(load_weights(tmp_path / "c.safetensors").decoder.fc_out.bias, full.decoder.fc_out.bias)
+
+
+def test_export_weights_command(tmp_path, capsys):
+    from rfdnet.cli import main
+
+    torch.manual_seed(1)
+    model = tiny_model()
+    checkpoint = {"format_version": 1, "model": model.state_dict(), "stage": "joint", "epoch": 1,
+                  "best_map": None, "config": config_to_dict(TINY), "mean_sizes": torch.as_tensor(REFERENCE_MEAN_SIZES)}
+    torch.save(checkpoint, tmp_path / "last.pt")
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "w.safetensors")]) == 0
+    assert "stages: detection, joint" in capsys.readouterr().out
+    assert torch.equal(load_weights(tmp_path / "w.safetensors").detector.head.out.bias, model.detector.head.out.bias)
+    torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
+    assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rfdnet export-weights: error:") and "not an rfdnet checkpoint" in err
+    assert not (tmp_path / "x.safetensors").exists()
+
+
+def test_bad_weights_files_are_input_errors(tmp_path):
+    from rfdnet import load_model
+
+    with pytest.raises(InputError, match="no shipped weights in this build; pass a weights file"):
+        load_model()
+    with pytest.raises(InputError, match="no such weights file"):
+        load_model(tmp_path / "missing.safetensors")
+    (tmp_path / "junk.safetensors").write_bytes(b"not a safetensors file at all")
+    with pytest.raises(InputError, match="not a safetensors file"):
+        load_weights(tmp_path / "junk.safetensors")
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"))
+    with pytest.raises(InputError, match="not an rfdnet weights file"):
+        load_weights(tmp_path / "foreign.safetensors")
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_cuda_without_a_gpu_is_an_input_error(tmp_path):
+    from rfdnet import load_model
+
+    save_weights(tmp_path / "w.safetensors", tiny_model())
+    with pytest.raises(InputError, match="no CUDA GPU"):
+        load_model(tmp_path / "w.safetensors", device="cuda")
+
+
+def test_predict_returns_placed_objects_and_ignores_extra_columns(tmp_path, one_thread):
+    from rfdnet import DetectedObject, load_model
+
+    scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
+    write_tiny_weights(tmp_path / "w.safetensors")
+    model = load_model(tmp_path / "w.safetensors")
+    objects = model.predict(scene.points)
+    assert objects and all(isinstance(o, DetectedObject) for o in objects)
+    scores = [o.score for o in objects]
+    assert scores == sorted(scores, reverse=True) and min(scores) > 0.5
+    for obj in objects:
+        assert obj.class_id == CONFIDENT_CLASS and obj.class_name == CLASS_NAMES[CONFIDENT_CLASS]
+        assert obj.box.shape == (7,)
+        np.testing.assert_allclose(obj.box[3:6], REFERENCE_MEAN_SIZES[CONFIDENT_CLASS], rtol=1e-5)
+        assert isinstance(obj.mesh, trimesh.Trimesh) and obj.mesh.is_watertight
+        # The full-cube field meshes the padded box: the mesh sits in the box, in the scene frame.
+        canonical = scene_to_canonical(obj.mesh.vertices, obj.box)
+        assert np.abs(canonical).max() <= 0.55 + 1e-3 and np.abs(canonical).max() > 0.45
+        np.testing.assert_allclose(obj.mesh.bounds.mean(0)[:2], obj.box[:2], atol=0.06)
+    # Colours and normals after xyz change nothing; the same scan gives the same answer.
+    extra = np.column_stack([scene.points, np.random.default_rng(0).random((len(scene.points), 3))])
+    again = model.predict(extra)
+    assert [o.box.tolist() for o in again] == [o.box.tolist() for o in objects]
+    assert model.predict(scene.points, score_threshold=1.0) == []
+    with pytest.raises(InputError, match="resolution must be one of 32, 64, 128"):
+        model.predict(scene.points, resolution=48)
+    with pytest.raises(InputError, match=r"\(N, 3\)"):
+        model.predict(scene.points[:, :2])
+
+
+def test_export_of_checkpoints_from_rfdnet_train(tmp_path, one_thread):
+    import dataclasses
+
+    from rfdnet.config import TrainConfig
+    from rfdnet.train import train
+
+    write_dataset(tmp_path / "data", num_scenes=1, split="train")
+    (tmp_path / "data" / "splits" / "val.txt").write_text("room0\n")
+    config = dataclasses.replace(TINY, train=TrainConfig(epochs=1, batch_size=1, num_workers=0, val_every=1))
+    train(config, "detection", tmp_path / "data", tmp_path / "det", device="cpu")
+    train(config, "completion", tmp_path / "data", tmp_path / "comp", device="cpu", init=tmp_path / "det" / "best.pt")
+    assert export_checkpoint(tmp_path / "det" / "last.pt", tmp_path / "det.safetensors") == ["detection"]
+    assert export_checkpoint(tmp_path / "comp" / "best.pt", tmp_path / "comp.safetensors") == ["detection", "completion"]
+    trained = torch.load(tmp_path / "comp" / "best.pt", weights_only=True)["model"]
+    loaded = load_weights(tmp_path / "comp.safetensors").state_dict()
+    assert all(torch.equal(loaded[k], v) for k, v in trained.items())
+    assert read_metadata(tmp_path / "comp.safetensors")["training"]["epoch"] == 1

@@ -1,0 +1,79 @@
+"""`rfdnet evaluate`: the metrics JSON of a tiny weights file, and a perfect prediction scoring 1."""
+
+import json
+
+import numpy as np
+import pytest
+
+from rfdnet.cli import main
+from rfdnet.data.scene import load_shape_mesh
+from rfdnet.model.rfdnet import RfDNet, place_mesh
+from test_api import write_dataset, write_tiny_weights
+
+SECTIONS = {
+    "detection": {"mAP@0.25", "mAP@0.5", "per_class"},
+    "completion": {"mAP@0.25", "mAP@0.5", "per_class"},
+    "reconstruction": {"iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore"},
+}
+
+
+@pytest.fixture
+def dataset(tmp_path):
+    scenes = write_dataset(tmp_path / "data", num_scenes=2)
+    write_tiny_weights(tmp_path / "w.safetensors")
+    return tmp_path / "data", tmp_path / "w.safetensors", scenes
+
+
+def _evaluate(tmp_path, data, weights, *extra):
+    return main(["evaluate", "--data", str(data), "--weights", str(weights), "--resolution", "32",
+                 "--out", str(tmp_path / "metrics.json"), *extra])
+
+
+def _check_layout(metrics):
+    for section, keys in SECTIONS.items():
+        assert keys <= set(metrics[section]), section
+        for key in keys - {"per_class"}:
+            assert metrics[section][key] is None or 0.0 <= metrics[section][key] <= 1.0, (section, key)
+        for per_class in metrics[section].get("per_class", {}).values():
+            assert all(0.0 <= v <= 1.0 for v in per_class.values())
+    for section in ("detection", "completion"):
+        assert set(metrics[section]["per_class"]) == {"table", "chair"}
+
+
+def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
+    data, weights, _ = dataset
+    assert _evaluate(tmp_path, data, weights, "--ap-mode", "area") == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["ap_mode"] == "area" and metrics["counts"]["scenes"] == 2
+    assert metrics["counts"]["gt_objects"] == 4
+    _check_layout(metrics)
+    printed = capsys.readouterr().out
+    assert "mAP" in printed and "chair" in printed and "reconstruction" in printed and "F-score at 1%" in printed
+
+    assert _evaluate(tmp_path, data, weights) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force") == 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["counts"]["scenes"] == 1
+
+
+def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, capsys):
+    """The assembly itself: detections equal to the ground truth, with its placed meshes."""
+    data, weights, scenes = dataset
+    truths = iter([{
+        "boxes": s.boxes, "classes": s.box_classes.astype(np.int64), "scores": np.ones(s.num_objects),
+        "proposals": np.arange(s.num_objects),
+        "meshes": [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
+    } for s in scenes])
+    monkeypatch.setattr(RfDNet, "reconstruct", lambda self, points, **kwargs: [next(truths)])
+    assert _evaluate(tmp_path, data, weights) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    _check_layout(metrics)
+    for section in ("detection", "completion"):
+        assert metrics[section]["mAP@0.25"] == metrics[section]["mAP@0.5"] == 1.0, section
+    rec = metrics["reconstruction"]
+    assert metrics["counts"]["reconstructed_objects"] == 4
+    assert min(rec["iou_16"], rec["iou_32"], rec["iou_64"]) > 0.99 and rec["fscore@0.02"] > 0.95
+    # At 1% of the diagonal the GT file's 4096 surface samples are too sparse for a perfect mesh to
+    # reach 1 (measured 0.80): the spacing of the samples, not the mesh, limits precision.
+    assert 0.7 < rec["fscore"] == rec["fscore@0.01"] < 1.0
+    assert rec["chamfer_l1"] < 0.01

@@ -1,0 +1,78 @@
+"""`rfdnet infer` end to end: a synthetic scan and a tiny weights file in, the result folder out."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from rfdnet.cli import main
+from rfdnet.classes import CLASS_NAMES
+from test_api import CONFIDENT_CLASS, write_dataset, write_tiny_weights
+
+
+@pytest.fixture
+def scan(tmp_path):
+    """A PLY scan of a synthetic room, and a tiny weights file."""
+    scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
+    trimesh.PointCloud(scene.points).export(tmp_path / "room.ply")
+    write_tiny_weights(tmp_path / "w.safetensors")
+    return tmp_path / "room.ply", tmp_path / "w.safetensors"
+
+
+def test_infer_writes_every_output(tmp_path, scan, capsys, one_thread):
+    ply, weights = scan
+    out = tmp_path / "result"
+    assert main(["infer", str(ply), "--out", str(out), "--weights", str(weights), "--resolution", "32"]) == 0
+    for name in ("detections.json", "scene.glb", "render.png", "viewer.html"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    doc = json.loads((out / "detections.json").read_text())
+    assert doc["version"] == 1 and doc["input"] == str(ply) and doc["objects"]
+    for entry in doc["objects"]:
+        assert set(entry) == {"class", "class_id", "score", "box", "mesh"}
+        assert entry["class_id"] == CONFIDENT_CLASS and entry["class"] == CLASS_NAMES[CONFIDENT_CLASS]
+        assert set(entry["box"]) == {"center", "size", "heading"} and 0.5 < entry["score"] <= 1.0
+        mesh = trimesh.load(out / entry["mesh"], force="mesh")
+        # Scene frame: the mesh surrounds its box's centre.
+        np.testing.assert_allclose(mesh.bounds.mean(0), entry["box"]["center"], atol=0.06)
+    assert sorted(p.name for p in (out / "meshes").iterdir()) == sorted(
+        e["mesh"].split("/")[1] for e in doc["objects"])
+    glb = trimesh.load(out / "scene.glb")
+    assert "points" in glb.graph.nodes and len(glb.geometry) == 1 + len(doc["objects"])
+    printed = capsys.readouterr().out
+    assert printed.count(CLASS_NAMES[CONFIDENT_CLASS]) >= len(doc["objects"]) and str(out) in printed
+
+    # An existing result stays unless --force; with it, the folder is replaced.
+    (out / "marker").write_text("old")
+    assert main(["infer", str(ply), "--out", str(out), "--weights", str(weights), "--resolution", "32"]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err and (out / "marker").exists()
+    assert main(["infer", str(ply), "--out", str(out), "--weights", str(weights), "--resolution", "32",
+                 "--score-threshold", "1", "--force"]) == 0
+    assert not (out / "marker").exists()
+    assert json.loads((out / "detections.json").read_text())["objects"] == []
+
+
+@pytest.mark.parametrize("case, message", [
+    ("missing", "no such file"),
+    ("extension", "room.foo"),
+    ("weights", "no such weights file"),
+    ("no_weights", "no shipped weights in this build"),
+    ("cuda", "no CUDA GPU"),
+])
+def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, case, message):
+    ply, weights = scan
+    if case == "cuda" and torch.cuda.is_available():
+        pytest.skip("needs a machine without CUDA")
+    (tmp_path / "room.foo").write_text("1 2 3\n")
+    args = {
+        "missing": [str(tmp_path / "nope.ply"), "--weights", str(weights)],
+        "extension": [str(tmp_path / "room.foo"), "--weights", str(weights)],
+        "weights": [str(ply), "--weights", str(tmp_path / "nope.safetensors")],
+        "no_weights": [str(ply)],
+        "cuda": [str(ply), "--weights", str(weights), "--device", "cuda"],
+    }[case]
+    assert main(["infer", *args, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rfdnet infer: error:") and message in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
