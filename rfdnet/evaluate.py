@@ -27,7 +27,8 @@ from tqdm import tqdm
 from rfdnet.api import resolve_device, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.dataset import add_height, sample_indices
-from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
+from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.data.shape_sampling import surface_points
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.eval.completion import evaluate_completion
@@ -126,6 +127,9 @@ def assemble_metrics(data_root: str | os.PathLike, predictions: list[dict], trut
     }
 
 
+SURFACE_SAMPLES = 30_000  # per mesh, for Chamfer and F-score
+
+
 def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict]
                            ) -> tuple[dict, int, int]:
     """Table-3 metrics averaged over the GT objects matched by a detection; -> (metrics, matched, total)."""
@@ -142,8 +146,11 @@ def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict]
                 continue
             best = candidates[np.argmax(pred["scores"][candidates])]
             canonical = _canonical_mesh(pred["meshes"][best], pred["boxes"][best])
-            metrics = reconstruction_metrics(canonical, load_shape_mesh(data_root, shape_id), box[3:6],
-                                             load_shape(data_root, shape_id).surface, rng)
+            gt_mesh = load_shape_mesh(data_root, shape_id)
+            # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
+            # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
+            gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
+            metrics = reconstruction_metrics(canonical, gt_mesh, box[3:6], gt_surface, rng, SURFACE_SAMPLES)
             metrics["fscore"] = metrics["fscore@0.01"]
             rows.append(metrics)
     if not rows:

@@ -73,7 +73,6 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     rec = metrics["reconstruction"]
     assert metrics["counts"]["reconstructed_objects"] == 4
     assert min(rec["iou_16"], rec["iou_32"], rec["iou_64"]) > 0.99 and rec["fscore@0.02"] > 0.95
-    # At 1% of the diagonal the GT file's 4096 surface samples are too sparse for a perfect mesh to
-    # reach 1 (measured 0.80): the spacing of the samples, not the mesh, limits precision.
-    assert 0.7 < rec["fscore"] == rec["fscore@0.01"] < 1.0
+    # Two independent dense samplings of one surface: their spacing, not the mesh, keeps F@1% below 1.
+    assert 0.9 < rec["fscore"] == rec["fscore@0.01"] <= 1.0
     assert rec["chamfer_l1"] < 0.01
