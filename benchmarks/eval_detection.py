@@ -15,12 +15,11 @@ import shutil
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import RfDNetConfig, config_from_dict
-from rfdnet.data.dataset import add_height, sample_indices
+from rfdnet.api import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.model.detector import VoteNetDetector, postprocess
@@ -48,8 +47,7 @@ def main() -> None:
     with torch.no_grad():
         for index, scene_id in enumerate(scene_ids):
             scene = load_scene(scene_path(args.data, scene_id))
-            choice = sample_indices(len(scene.points), config.data.num_points, np.random.default_rng(index))
-            points = torch.from_numpy(add_height(scene.points[choice]))[None]
+            points = prepare_points(scene.points, config, seed=index)
             predictions.append(postprocess(model(points), nms_iou=config.detector.nms_iou, per_class=True)[0])
             truths.append({"boxes": scene.boxes, "classes": scene.box_classes})
     seconds = (time.perf_counter() - start) / len(scene_ids)

@@ -65,7 +65,8 @@ def upsampling_steps(config: RfDNetConfig, resolution: int | None) -> int:
     return allowed[resolution]
 
 
-def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | None = None) -> torch.Tensor:
+def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | None = None,
+                   seed: int = SAMPLING_SEED) -> torch.Tensor:
     """A scan as the detector takes it: `max_points` (default the config's num_points) sampled
     without replacement (every point, then repeats, when the scan has fewer), xyz + height.
 
@@ -82,7 +83,7 @@ def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | N
     count = config.data.num_points if max_points is None else max_points
     if count < config.detector.sa_centers[0]:
         raise InputError(f"max_points {count} is below the detector's {config.detector.sa_centers[0]} first centres")
-    xyz = xyz[sample_indices(len(xyz), count, np.random.default_rng(SAMPLING_SEED))]
+    xyz = xyz[sample_indices(len(xyz), count, np.random.default_rng(seed))]
     features = add_height(xyz)[:, :3 + config.detector.num_input_features]
     return torch.from_numpy(features)[None]
 

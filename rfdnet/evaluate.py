@@ -20,13 +20,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 import trimesh
 from tqdm import tqdm
 
-from rfdnet.api import resolve_device, upsampling_steps
+from rfdnet.api import prepare_points, resolve_device, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.data.dataset import add_height, sample_indices
 from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.errors import InputError
@@ -77,8 +75,12 @@ def evaluate_model(
     predictions, truths = [], []
     for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
         scene = load_scene(scene_path(data_root, scene_id))
+        if len(scene.points) == 0:
+            raise InputError(f"{scene_id}: no points")
         predictions.append(predict_scene(network, scene, index, steps))
         truths.append(ground_truth(data_root, scene))
+    if not any(len(t["boxes"]) for t in truths):
+        raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
     metrics = assemble_metrics(data_root, predictions, truths, ap_mode)
     metrics.update(split=split, weights=str(weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
     if out is not None:
@@ -94,13 +96,7 @@ def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> dict
 
     Points: num_points of the scan, drawn with seed `index` (the same on every run).
     """
-    config = network.config
-    if len(scene.points) == 0:
-        raise InputError(f"scene {index}: no points")
-    choice = sample_indices(len(scene.points), config.data.num_points, np.random.default_rng(index))
-    features = add_height(scene.points[choice])[:, :3 + config.detector.num_input_features]
-    device = next(network.parameters()).device
-    points = torch.from_numpy(features)[None].to(device)
+    points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
     return network.reconstruct(points, per_class=True, score_threshold=0.0, upsampling_steps=steps)[0]
 
 

@@ -76,3 +76,15 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     # Two independent dense samplings of one surface: their spacing, not the mesh, keeps F@1% below 1.
     assert 0.9 < rec["fscore"] == rec["fscore@0.01"] <= 1.0
     assert rec["chamfer_l1"] < 0.01
+
+
+def test_a_split_without_objects_is_a_one_line_error(tmp_path, dataset, capsys):
+    from rfdnet.data.scene import Scene, save_scene, scene_path, write_split
+
+    data, weights, _ = dataset
+    floor = np.column_stack([np.random.default_rng(0).uniform(-2, 2, (3000, 2)), np.zeros(3000)])
+    save_scene(scene_path(data, "empty"), Scene(floor, np.full(3000, -1), np.full(3000, -1), np.zeros((0, 7)), [], []))
+    write_split(data, "val", ["empty"])
+    assert main(["evaluate", "--data", str(data), "--split", "val", "--weights", str(weights)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "no ground-truth objects" in err and "\n" not in err

@@ -85,3 +85,11 @@ def test_wrap_angle_range():
     angles = wrap_angle(np.array([-np.pi, np.pi, 3 * np.pi / 2, -7.0]))
     assert np.all(angles >= -np.pi) and np.all(angles < np.pi)
     np.testing.assert_allclose(np.cos(angles), np.cos([-np.pi, np.pi, 3 * np.pi / 2, -7.0]), atol=1e-12)
+
+
+def test_corrupt_meta_json_is_an_input_error(tmp_path):
+    from rfdnet.data.scene import read_meta
+
+    (tmp_path / "meta.json").write_text("{not json")
+    with pytest.raises(InputError, match="not valid JSON"):
+        read_meta(tmp_path)

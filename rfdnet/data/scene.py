@@ -148,7 +148,10 @@ def read_meta(root: str | os.PathLike) -> dict:
     path = Path(root) / "meta.json"
     if not path.is_file():
         raise InputError(f"{root}: not a dataset root (no meta.json)")
-    return json.loads(path.read_text())
+    try:
+        return json.loads(path.read_text())
+    except ValueError:
+        raise InputError(f"{path}: not valid JSON") from None
 
 
 def write_split(root: str | os.PathLike, split: str, scene_ids: list[str]) -> None:

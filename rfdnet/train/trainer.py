@@ -30,6 +30,7 @@ from rfdnet.config import RfDNetConfig, TrainConfig, config_from_dict, config_to
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.data.scene import read_meta, read_split
 from rfdnet.errors import InputError
+from rfdnet.eval.ap import AP_MODES
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import atomic_path
 from rfdnet.model.detector import VoteNetDetector, postprocess
@@ -43,7 +44,6 @@ from rfdnet.train.metrics_log import append_record, plot_curves, read_records, t
 RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "config.yaml")
 # Settings a resumed run may change: how long it runs and how it reports, not what it computes.
 RESUMABLE_CHANGES = ("train.epochs", "train.val_every", "train.num_workers")
-AP_MODES = ("voc07", "area")
 IOU_THRESHOLDS = (0.25, 0.5)
 
 
@@ -226,7 +226,8 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         num_queries=config.shape.num_queries if stage.has_shapes else 0,
     )
     train_set = SceneDataset(data_root, "train", augment=config.data.augment, **dataset_args)
-    val_set = SceneDataset(data_root, "val", augment=False, **dataset_args)
+    # Validation scores boxes only: no occupancy targets to load.
+    val_set = SceneDataset(data_root, "val", augment=False, **(dataset_args | {"num_queries": 0}))
     batch_size = tc.batch_size // ctx.world_size
     # DistributedSampler also for one process: its order depends only on (seed, epoch).
     sampler = DistributedSampler(train_set, num_replicas=ctx.world_size, rank=ctx.rank, shuffle=True, seed=tc.seed)

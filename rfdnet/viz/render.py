@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import matplotlib
 
@@ -42,13 +41,8 @@ def render_scene(
     scene: Scene,
     out: str | os.PathLike,
     title: str = "",
-    pred_boxes: np.ndarray | None = None,
-    pred_classes: np.ndarray | None = None,
 ) -> None:
-    """Write a two-panel PNG (oblique 3D view, top view) of `scene` with its ground-truth boxes.
-
-    pred_boxes: optional (P, 7) predictions drawn dashed on the top view, pred_classes: (P,).
-    """
+    """Write a two-panel PNG (oblique 3D view, top view) of `scene` with its ground-truth boxes."""
     rng = np.random.default_rng(0)
     keep = rng.permutation(len(scene.points))[:MAX_RENDER_POINTS]
     pts, colors = scene.points[keep], instance_colors(scene.instance_ids, scene.box_classes)[keep]
@@ -67,10 +61,6 @@ def render_scene(
     order = np.argsort(pts[:, 2])  # draw high points last, as seen from above
     ax2d.scatter(pts[order, 0], pts[order, 1], c=colors[order], s=sizes[order] * 1.5, linewidths=0)
     _draw_boxes(ax2d, scene.boxes, scene.box_classes, (0, 1))
-    if pred_boxes is not None and len(pred_boxes):
-        for corners, cls in zip(box_corners(pred_boxes), pred_classes):
-            ring = corners[[0, 1, 2, 3, 0]]
-            ax2d.plot(ring[:, 0], ring[:, 1], "--", color=CLASS_COLORS[cls], linewidth=1.0)
     ax2d.set_aspect("equal")
     ax2d.set_xlabel("x (m)")
     ax2d.set_ylabel("y (m)")
