@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from pathlib import Path
@@ -65,6 +66,12 @@ def augment_scene(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generato
     boxes[:, :6] *= scale
     boxes[:, 6] = wrap_angle(boxes[:, 6])
     return points.astype(np.float32), boxes.astype(np.float32), bool(flip_x != flip_y)
+
+
+@functools.lru_cache(maxsize=512)
+def _cached_shape(root: str, shape_id: str) -> ShapeSamples:
+    """Shape samples, read once per worker: an epoch revisits every object (about 0.2 MB each)."""
+    return load_shape(root, shape_id)
 
 
 def occupancy_targets(samples: ShapeSamples, num_queries: int, rng: np.random.Generator, mirrored: bool = False
@@ -195,7 +202,7 @@ class SceneDataset(Dataset):
         k, q = self.max_objects, self.num_queries
         points, labels = np.zeros((k, q, 3), np.float32), np.zeros((k, q), np.float32)
         for i, shape_id in enumerate(scene.shape_ids):
-            points[i], labels[i] = occupancy_targets(load_shape(self.root, shape_id), q, rng, mirrored)
+            points[i], labels[i] = occupancy_targets(_cached_shape(str(self.root), str(shape_id)), q, rng, mirrored)
         return {"occupancy_points": torch.from_numpy(points), "occupancies": torch.from_numpy(labels)}
 
 
