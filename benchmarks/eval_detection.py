@@ -34,6 +34,8 @@ def main() -> None:
     parser.add_argument("--split", default="test")
     parser.add_argument("--run", required=True, help="run directory with metrics.jsonl and curves.png")
     parser.add_argument("--report", default="docs/results/detection.md")
+    parser.add_argument("--made-with", action="append", default=[],
+                        help="a command that made the data or the run, listed in the report (repeatable)")
     args = parser.parse_args()
 
     checkpoint = load_checkpoint(args.checkpoint)
@@ -55,6 +57,7 @@ def main() -> None:
 
     records = read_records(Path(args.run) / "metrics.jsonl")
     last = records[-1]
+    train_minutes = sum(r["seconds"] for r in records) / 60
     images = Path(args.report).parent.parent / "images"
     images.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(Path(args.run) / "curves.png", images / "detection_curves.png")
@@ -70,7 +73,15 @@ def main() -> None:
         f"--run {args.run} --report {args.report}",
         "```",
         "",
-        f"Inference {seconds:.2f} s per scene ({config.data.num_points} points, CPU, shared machine).",
+        "Made with:",
+        "",
+        "```",
+        *args.made_with,
+        "```",
+        "",
+        f"Training: {last['epoch']} epochs, {last['step']} steps of batch {config.train.batch_size}, "
+        f"{train_minutes:.1f} min of wall time on this machine's 2 CPU cores (summed epoch times, validation "
+        f"included). Inference {seconds:.2f} s per scene ({config.data.num_points} points, CPU).",
         "",
         "| class | AP@0.25 VOC07 | AP@0.5 VOC07 | AP@0.25 area | AP@0.5 area | AR@0.5 |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
