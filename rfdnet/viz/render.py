@@ -37,6 +37,22 @@ def _draw_boxes(ax, boxes: np.ndarray, classes: np.ndarray, dims: tuple[int, ...
             ax.plot(*[corners[[i, j], d] for d in dims], color=color, linewidth=1.2)
 
 
+def _finish(fig, ax2d, classes: np.ndarray, title: str, out: str | os.PathLike) -> None:
+    """Label the top view, add a legend of the classes present, write the PNG atomically."""
+    ax2d.set_aspect("equal")
+    ax2d.set_xlabel("x (m)")
+    ax2d.set_ylabel("y (m)")
+    present = sorted(set(int(c) for c in classes))
+    handles = [plt.Line2D([], [], color=CLASS_COLORS[c], linewidth=3, label=CLASS_NAMES[c]) for c in present]
+    if handles:
+        ax2d.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+
+
 def render_scene(
     scene: Scene,
     out: str | os.PathLike,
@@ -61,19 +77,7 @@ def render_scene(
     order = np.argsort(pts[:, 2])  # draw high points last, as seen from above
     ax2d.scatter(pts[order, 0], pts[order, 1], c=colors[order], s=sizes[order] * 1.5, linewidths=0)
     _draw_boxes(ax2d, scene.boxes, scene.box_classes, (0, 1))
-    ax2d.set_aspect("equal")
-    ax2d.set_xlabel("x (m)")
-    ax2d.set_ylabel("y (m)")
-
-    present = sorted(set(int(c) for c in scene.box_classes))
-    handles = [plt.Line2D([], [], color=CLASS_COLORS[c], linewidth=3, label=CLASS_NAMES[c]) for c in present]
-    if handles:
-        ax2d.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
-    fig.suptitle(title or f"{len(scene.points)} points, {scene.num_objects} objects")
-    fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    _finish(fig, ax2d, scene.box_classes, title or f"{len(scene.points)} points, {scene.num_objects} objects", out)
 
 
 def render_prediction(
@@ -116,15 +120,4 @@ def render_prediction(
     ax2d.scatter(pts[order, 0], pts[order, 1], c=[BACKGROUND_COLOR], s=1.0, linewidths=0)
     ax2d.scatter(mesh_pts[:, 0], mesh_pts[:, 1], c=mesh_colors, s=1.5, linewidths=0)
     _draw_boxes(ax2d, boxes, classes, (0, 1))
-    ax2d.set_aspect("equal")
-    ax2d.set_xlabel("x (m)")
-    ax2d.set_ylabel("y (m)")
-    present = sorted(set(int(c) for c in classes))
-    handles = [plt.Line2D([], [], color=CLASS_COLORS[c], linewidth=3, label=CLASS_NAMES[c]) for c in present]
-    if handles:
-        ax2d.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, frameon=False)
-    fig.suptitle(title or f"{len(points)} points, {len(boxes)} objects")
-    fig.tight_layout()
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
+    _finish(fig, ax2d, classes, title or f"{len(points)} points, {len(boxes)} objects", out)
