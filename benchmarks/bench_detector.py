@@ -10,25 +10,16 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import time
 from pathlib import Path
 
 import torch
+
+from timing import best_seconds
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.model.detector import VoteNetDetector, postprocess
 from rfdnet.model.losses import detection_loss
-
-
-def _best(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return min(times)
 
 
 def main() -> None:
@@ -61,7 +52,7 @@ def main() -> None:
                 model.eval()
                 postprocess(model(batch["points"][:1]), nms_iou=config.detector.nms_iou)
 
-            rows.append((name, points, _best(step, args.repeats), _best(infer, args.repeats)))
+            rows.append((name, points, best_seconds(step, args.repeats), best_seconds(infer, args.repeats)))
             print(rows[-1])
     lines = [
         "# Detector speed",

@@ -5,9 +5,8 @@ Usage: .venv/bin/python benchmarks/bench_iou.py   -> a markdown table on stdout.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
+from timing import best_seconds
 
 from rfdnet.classes import NUM_CLASSES
 from rfdnet.eval.detection import evaluate_detections
@@ -24,12 +23,7 @@ def random_boxes(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def best_ms(fn, repeats: int = 5) -> float:
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * min(times)
+    return 1e3 * best_seconds(fn, repeats, warmup=0)
 
 
 def main() -> None:

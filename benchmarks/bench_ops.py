@@ -7,8 +7,6 @@ One scene (batch 1) of 80K points sampled on the surfaces of a furnished 6 x 5 x
 from __future__ import annotations
 
 import platform
-import statistics
-import time
 from pathlib import Path
 from typing import Callable
 
@@ -16,6 +14,7 @@ import numpy as np
 import torch
 import trimesh
 from scipy.spatial import cKDTree
+from timing import median_seconds
 
 from rfdnet.fileio import write_text
 from rfdnet.ops import (
@@ -54,13 +53,7 @@ def room_cloud(count: int, seed: int = 0) -> torch.Tensor:
 
 
 def median_ms(fn: Callable[[], object], repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(fn, repeats)
 
 
 def coverage(points: torch.Tensor, idx: torch.Tensor) -> float:

@@ -17,3 +17,13 @@ train:
   lr_step_epochs: 50                     # paper 80: halve twice within the shorter schedule
   val_every: 5
   num_workers: 1                         # 2 cores: one loader process keeps up with the model
+# The shape branch at a quarter of the paper's width, so that a training step of 8 scenes takes
+# about 2 s on 2 cores (the paper's sizes: about 30 s): half the cluster points, the proposals
+# kept per scene (N_d), the training queries and the code size; half-width encoder and decoder.
+shape:
+  num_proposals: 5                       # paper 10
+  group_points: 512                      # paper 1024
+  code_dim: 256                          # paper 512
+  encoder_hidden: 128                    # paper 256
+  decoder_width: 128                     # paper 256
+  num_queries: 1024                      # paper 2048 (half inside, half outside)

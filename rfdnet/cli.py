@@ -102,7 +102,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
 def _cmd_demo(args: argparse.Namespace) -> None:
     from rfdnet.demo import run_demo
 
-    run_demo(args.out, seed=args.seed, force=args.force)
+    run_demo(args.out, seed=args.seed, weights=args.weights, resolution=args.resolution,
+             score_threshold=args.score_threshold, device=args.device, force=args.force)
 
 
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
@@ -173,9 +174,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="PNG to write")
     p.set_defaults(func=_cmd_show)
 
-    p = sub.add_parser("demo", help="build a fresh synthetic room, scan it and render it")
+    p = sub.add_parser("demo", help="a fresh synthetic room through the shipped model, scored against its ground truth")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--seed", type=_nonneg_int, default=20_261_214, help="room seed")
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
+                   help="mesh grid (MISE from 32^3; default 128)")
+    p.add_argument("--score-threshold", type=_unit_float, default=0.5,
+                   help="objects listed and written score above it (default 0.5)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
 

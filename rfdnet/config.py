@@ -135,18 +135,41 @@ class RfDNetConfig:
 
 
 def load_config(path: str | os.PathLike) -> RfDNetConfig:
-    """Read a YAML config; a missing file, bad YAML or an unknown key raises InputError."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such config file")
+    """Read a YAML config; a missing file, bad YAML or an unknown key raises InputError.
+
+    A top-level `base: other.yaml` (relative to this file) starts from that config; the keys given
+    here override it section by section, so a stage config states only what its stage changes.
+    """
+    data = _read_yaml_with_base(Path(path), ())
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
-    try:
-        return config_from_dict(RfDNetConfig, data or {})
+        return config_from_dict(RfDNetConfig, data)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
+
+
+def _read_yaml_with_base(path: Path, seen: tuple[Path, ...]) -> dict:
+    if not path.is_file():
+        raise InputError(f"{path}: no such config file")
+    if path.resolve() in seen:
+        raise InputError(f"{path}: config bases form a cycle")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as exc:
+        raise InputError(f"{path}: not valid YAML ({exc.__class__.__name__})") from None
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: expected a mapping, got {type(data).__name__}")
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    return _merge(_read_yaml_with_base(path.parent / str(base), seen + (path.resolve(),)), data)
+
+
+def _merge(base: dict, override: dict) -> dict:
+    """Nested dicts merged key by key; any other value in `override` replaces the base's."""
+    merged = dict(base)
+    for key, value in override.items():
+        merged[key] = _merge(base[key], value) if isinstance(value, dict) and isinstance(base.get(key), dict) else value
+    return merged
 
 
 def save_config(path: str | os.PathLike, config: Any) -> None:

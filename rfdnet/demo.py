@@ -1,34 +1,86 @@
-"""`rfdnet demo`: a fresh synthetic room, scanned, written and rendered, with nothing to download."""
+"""`rfdnet demo`: a fresh synthetic room through the shipped RfD-Net, scored against its ground truth.
+
+The room is built and scanned on the spot (a seed no training run used), so nothing is downloaded.
+The outputs are those of `rfdnet infer` (detections.json, meshes/, scene.glb, render.png,
+viewer.html) plus `scene.npz`, the room with its ground truth. The terminal gets the objects
+found and the room's detection and completion AP (VOC07) against its ground-truth boxes and meshes.
+"""
 
 from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
-from rfdnet.classes import CLASS_NAMES
-from rfdnet.data.io import atomic_output_dir
+import numpy as np
+import trimesh
+
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model
+from rfdnet.data.io import check_output_dir
 from rfdnet.data.scene import save_scene
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
-from rfdnet.viz.render import render_scene
+from rfdnet.eval.completion import evaluate_completion
+from rfdnet.eval.detection import evaluate_detections
+from rfdnet.infer import format_objects, write_outputs
+from rfdnet.model.rfdnet import place_mesh
 
 DEMO_SEED = 20_261_214  # not a training seed: the demo room is one no model has seen (cli default)
+DEMO_POINTS = 80_000  # a room scan as the paper's, subsampled by the model to its num_points
+# The room is scored on every object above this score, as an evaluation would rank them; the low
+# tail below it only extends the precision-recall curve past where the table stops.
+SCORING_THRESHOLD = 0.05
+IOU_THRESHOLDS = (0.25, 0.5)
 
 
-def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, num_points: int = 80_000, force: bool = False) -> Path:
-    """Build, scan and render one room into `out` (scene.npz, render.png); -> the folder."""
+def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.PathLike | None = None,
+             resolution: int | None = None, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+             device: str = "cpu", force: bool = False) -> dict:
+    """Build and scan room `seed`, run the model (default: the shipped weights), write the outputs
+    into `out` and print the objects and scores. -> {"objects": [DetectedObject], "scores": {...}}.
+
+    scores: {"detection" | "completion": {"mAP@0.25", "mAP@0.5"}} (VOC07, this room only).
+    """
     start = time.perf_counter()
-    config = SynthConfig(num_scenes=1, seed=seed, num_points=num_points)
-    scene, _, _ = generate_scene(0, config, ProceduralSource())
-    with atomic_output_dir(out, force) as tmp:
-        save_scene(tmp / "scene.npz", scene)
-        render_scene(scene, tmp / "render.png", title=f"demo room (seed {seed}): {scene.num_objects} objects")
-    print(f"{'#':>3}  {'class':<10} {'centre (m)':<22} {'size (m)':<20} heading")
-    for k, (box, cls) in enumerate(zip(scene.boxes, scene.box_classes)):
-        centre = ", ".join(f"{v:5.2f}" for v in box[:3])
-        size = ", ".join(f"{v:4.2f}" for v in box[3:6])
-        print(f"{k:>3}  {CLASS_NAMES[cls]:<10} {centre:<22} {size:<20} {box[6]:+.2f}")
-    print(f"{len(scene.points)} points, {scene.num_objects} objects; wrote {out}/scene.npz and "
-          f"{out}/render.png in {time.perf_counter() - start:.1f} s")
-    return Path(out)
+    check_output_dir(out, force)
+    model = load_model(weights, device)
+    scene, shapes, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=DEMO_POINTS),
+                                      ProceduralSource())
+    built = time.perf_counter()
+    ranked = model.predict(scene.points, resolution=resolution, score_threshold=min(score_threshold, SCORING_THRESHOLD))
+    predicted = time.perf_counter()
+    objects = [o for o in ranked if o.score > score_threshold]
+    scores = score_room(ranked, scene.boxes, scene.box_classes, [s.mesh for s in shapes])
+
+    title = f"demo room (seed {seed}): {len(objects)} objects (score > {score_threshold:g})"
+    write_outputs(out, force, f"synthetic room, seed {seed}", scene.points, objects, title,
+                  extra=lambda folder: save_scene(folder / "scene.npz", scene))
+    print(format_objects(objects))
+    print(f"ground truth: {scene.num_objects} objects.  This room, AP VOC07 (11-point) over the objects "
+          f"scoring > {SCORING_THRESHOLD:g}:")
+    for task in ("detection", "completion"):
+        print(f"  {task:<10}  mAP@0.25 {scores[task]['mAP@0.25']:.3f}  mAP@0.5 {scores[task]['mAP@0.5']:.3f}")
+    print(f"room built and scanned in {built - start:.1f} s, network + meshes {predicted - built:.1f} s; "
+          f"wrote {out}/ in {time.perf_counter() - start:.1f} s")
+    return {"objects": objects, "scores": scores}
+
+
+def score_room(objects: list[DetectedObject], boxes: np.ndarray, classes: np.ndarray, canonical_meshes: list
+               ) -> dict[str, dict[str, float]]:
+    """Detection and completion mAP (VOC07) of one room's ranked objects against its ground truth.
+
+    boxes: (G, 7), classes: (G,), canonical_meshes: the G ground-truth shapes in their unit boxes.
+    """
+    empty = np.zeros((0, 7))
+    prediction = {
+        "boxes": np.array([o.box for o in objects]).reshape(-1, 7) if objects else empty,
+        "classes": np.array([o.class_id for o in objects], dtype=np.int64),
+        "scores": np.array([o.score for o in objects], dtype=np.float64),
+        "meshes": [trimesh.Trimesh() if o.mesh is None else o.mesh for o in objects],
+    }
+    truth = {"boxes": boxes, "classes": classes,
+             "meshes": [place_mesh(mesh, box) for mesh, box in zip(canonical_meshes, boxes)]}
+    detection = evaluate_detections([prediction], [truth], IOU_THRESHOLDS, "voc07")
+    completion = evaluate_completion([prediction], [truth], IOU_THRESHOLDS, "voc07")
+    return {name: {f"mAP@{t:g}": float(result[t]["mAP"]) for t in IOU_THRESHOLDS}
+            for name, result in (("detection", detection), ("completion", completion))}
+

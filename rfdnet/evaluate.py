@@ -2,12 +2,13 @@
 
 - detection (Table 2 style): VoteNet's evaluation detections (every proposal surviving 3D NMS once
   per class, scored objectness x class probability) against the GT boxes, mAP at box IoU 0.25 / 0.5;
-- completion (Table 1): the same detections with their meshes, mAP at mesh IoU 0.25 / 0.5, meshes
-  voxelised at 4.7 cm (GT meshes: shapes/<id>.ply placed by the GT boxes);
+- completion (Table 1): the same detections scoring >= MESH_SCORE_FLOOR with their meshes, mAP at
+  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (GT meshes: shapes/<id>.ply placed by the GT boxes);
 - reconstruction (Table 3): every GT object with a same-class detection at box IoU >= 0.5 takes the
   highest-scoring one; its mesh, brought into the predicted box's canonical frame, is compared with
   the GT canonical mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the GT box
-  diagonal, `fscore` = F-score at 1%). Averages over matched objects; null when none matched.
+  diagonal, `fscore` = F-score at 1%, `occupancy_iou` on the GT shape's stored occupancy samples).
+  Averages over matched objects; null when none matched.
 
 Points per scene: the config's num_points, drawn with a fixed seed.
 """
@@ -20,27 +21,31 @@ import time
 from pathlib import Path
 
 import numpy as np
+import torch
 import trimesh
 from tqdm import tqdm
 
 from rfdnet.api import prepare_points, resolve_device, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.eval.completion import evaluate_completion
 from rfdnet.eval.detection import evaluate_detections
-from rfdnet.eval.reconstruction import reconstruction_metrics
+from rfdnet.eval.reconstruction import occupancy_iou, reconstruction_metrics
+from rfdnet.eval.voxelize import solid_occupancy
 from rfdnet.fileio import write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import scene_to_canonical
+from rfdnet.model.detector import postprocess
 from rfdnet.model.rfdnet import RfDNet, place_mesh
 from rfdnet.weights import load_weights
 
 IOU_THRESHOLDS = (0.25, 0.5)
 RECONSTRUCTION_MIN_IOU = 0.5
-RECONSTRUCTION_KEYS = ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore", "fscore@0.01", "fscore@0.02")
+RECONSTRUCTION_KEYS = ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore", "fscore@0.01", "fscore@0.02",
+                       "occupancy_iou")
 RECONSTRUCTION_RULE = ("each GT object with a same-class detection at box IoU >= 0.5 takes the highest-scoring "
                        "one; meshes compared in the canonical frames of their own boxes")
 FSCORE_RULE = "fscore = F-score at 1% of the GT box diagonal (fscore@0.02: at 2%)"
@@ -72,16 +77,18 @@ def evaluate_model(
     network = load_weights(weights, resolve_device(device))
     steps = upsampling_steps(network.config, resolution)
 
-    predictions, truths = [], []
+    detections, predictions, truths = [], [], []
     for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
         scene = load_scene(scene_path(data_root, scene_id))
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
-        predictions.append(predict_scene(network, scene, index, steps))
+        boxes_only, meshed = predict_scene(network, scene, index, steps)
+        detections.append(boxes_only)
+        predictions.append(meshed)
         truths.append(ground_truth(data_root, scene))
     if not any(len(t["boxes"]) for t in truths):
         raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
-    metrics = assemble_metrics(data_root, predictions, truths, ap_mode)
+    metrics = assemble_metrics(data_root, detections, predictions, truths, ap_mode)
     metrics.update(split=split, weights=str(weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
@@ -91,13 +98,23 @@ def evaluate_model(
     return metrics
 
 
-def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> dict:
-    """The evaluation detections of one scene: per-class proposals, threshold 0, with meshes.
+# Completion and reconstruction mesh the detections scoring at least this: the ranking below it only
+# extends the precision-recall tail, and meshing every per-class proposal costs minutes per scene.
+# Detection AP ranks every detection (threshold 0), as VoteNet's evaluation does.
+MESH_SCORE_FLOOR = 0.05
 
+
+def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> tuple[dict, dict]:
+    """The evaluation detections of one scene: per-class proposals after 3D NMS.
+
+    -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes).
     Points: num_points of the scan, drawn with seed `index` (the same on every run).
     """
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
-    return network.reconstruct(points, per_class=True, score_threshold=0.0, upsampling_steps=steps)[0]
+    with torch.no_grad():
+        detections = postprocess(network.detector(points), nms_iou=network.config.detector.nms_iou, per_class=True)[0]
+    meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR, upsampling_steps=steps)[0]
+    return detections, meshed
 
 
 def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
@@ -107,9 +124,11 @@ def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
             "meshes": meshes}
 
 
-def assemble_metrics(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict], ap_mode: str) -> dict:
-    """The metrics document from per-scene predictions (reconstruct's dicts) and ground_truth dicts."""
-    detection = evaluate_detections(predictions, truths, IOU_THRESHOLDS, ap_mode)
+def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predictions: list[dict], truths: list[dict],
+                     ap_mode: str) -> dict:
+    """The metrics document from per-scene detections (boxes), predictions (reconstruct's dicts,
+    with meshes) and ground_truth dicts."""
+    detection = evaluate_detections(detections, truths, IOU_THRESHOLDS, ap_mode)
     completion = evaluate_completion(predictions, truths, IOU_THRESHOLDS, ap_mode)
     reconstruction, matched, total = reconstruction_summary(data_root, predictions, truths)
     return {
@@ -119,7 +138,7 @@ def assemble_metrics(data_root: str | os.PathLike, predictions: list[dict], trut
         "reconstruction": reconstruction,
         "counts": {"scenes": len(truths), "gt_objects": total, "reconstructed_objects": matched},
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
-                  "completion_voxel_size_m": 0.047},
+                  "completion_voxel_size_m": 0.047, "meshed_score_floor": MESH_SCORE_FLOOR},
     }
 
 
@@ -148,6 +167,8 @@ def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict]
             gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
             metrics = reconstruction_metrics(canonical, gt_mesh, box[3:6], gt_surface, rng, SURFACE_SAMPLES)
             metrics["fscore"] = metrics["fscore@0.01"]
+            samples = load_shape(data_root, shape_id)
+            metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
             rows.append(metrics)
     if not rows:
         return {key: None for key in RECONSTRUCTION_KEYS}, 0, total
@@ -184,7 +205,7 @@ def format_metrics(metrics: dict) -> str:
     lines.append(f"{'mAP':<12} {det['mAP@0.25']:>15.4f} {det['mAP@0.5']:>6.4f} "
                  f"{comp['mAP@0.25']:>16.4f} {comp['mAP@0.5']:>6.4f}")
     rec, counts = metrics["reconstruction"], metrics["counts"]
-    values = "  ".join(f"{k} {'n/a' if rec[k] is None else f'{rec[k]:.4f}'}" for k in RECONSTRUCTION_KEYS[:5])
+    values = "  ".join(f"{k} {'n/a' if rec[k] is None else f'{rec[k]:.4f}'}" for k in RECONSTRUCTION_KEYS[:5] + ("occupancy_iou",))
     lines.append(f"reconstruction ({counts['reconstructed_objects']} of {counts['gt_objects']} GT objects "
                  f"matched at box IoU >= 0.5): {values}")
     lines.append(f"  {FSCORE_RULE}")

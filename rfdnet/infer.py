@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -45,17 +46,28 @@ def run_infer(
     model = load_model(weights, device)
     objects = model.predict(points, resolution=resolution, score_threshold=score_threshold)
     title = f"{Path(input_path).name}: {len(objects)} objects (score > {score_threshold:g})"
+    write_outputs(out, force, str(input_path), points, objects, title)
+    print(format_objects(objects))
+    print(f"{len(points)} points, {len(objects)} objects; wrote {out}/ "
+          f"({', '.join(OUTPUT_FILES)}, meshes/) in {time.perf_counter() - start:.1f} s")
+    return objects
+
+
+def write_outputs(out: str | os.PathLike, force: bool, input_name: str, points: np.ndarray,
+                  objects: list[DetectedObject], title: str, extra: Callable[[Path], None] | None = None) -> None:
+    """The output folder of a prediction (OUTPUT_FILES and meshes/), written whole or not at all.
+
+    extra: writes more files into the folder being built (its temporary path) before it appears.
+    """
     with atomic_output_dir(out, force) as tmp:
-        write_detections_json(tmp / "detections.json", str(input_path), objects)
+        write_detections_json(tmp / "detections.json", input_name, objects)
         write_scene_glb(tmp / "scene.glb", points, [o.mesh for o in objects], [o.class_id for o in objects])
         render_prediction(points, np.array([o.box for o in objects]).reshape(-1, 7),
                           np.array([o.class_id for o in objects], dtype=np.int64), [o.mesh for o in objects],
                           tmp / "render.png", title=title)
         write_viewer(tmp / "viewer.html", points, objects, title=title)
-    print(format_objects(objects))
-    print(f"{len(points)} points, {len(objects)} objects; wrote {out}/ "
-          f"({', '.join(OUTPUT_FILES)}, meshes/) in {time.perf_counter() - start:.1f} s")
-    return objects
+        if extra is not None:
+            extra(tmp)
 
 
 def format_objects(objects: list[DetectedObject]) -> str:

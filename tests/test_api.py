@@ -131,9 +131,10 @@ def test_export_weights_command(tmp_path, capsys):
     assert not (tmp_path / "x.safetensors").exists()
 
 
-def test_bad_weights_files_are_input_errors(tmp_path):
+def test_bad_weights_files_are_input_errors(tmp_path, monkeypatch):
     from rfdnet import load_model
 
+    monkeypatch.setattr("rfdnet.api.DEFAULT_WEIGHTS", tmp_path / "absent.safetensors")
     with pytest.raises(InputError, match="no shipped weights in this build; pass a weights file"):
         load_model()
     with pytest.raises(InputError, match="no such weights file"):

@@ -1,19 +1,52 @@
+import json
+
 import pytest
 
 from rfdnet.cli import main
 from rfdnet.data.scene import load_scene
-from rfdnet.demo import run_demo
+from rfdnet.demo import run_demo, score_room
 from rfdnet.errors import InputError
+from test_api import write_tiny_weights
 
 
-def test_demo_writes_a_scanned_room_and_refuses_to_overwrite(tmp_path, capsys):
-    out = tmp_path / "demo"
-    run_demo(out, seed=3, num_points=6000)
+def test_demo_runs_the_model_on_a_fresh_room_and_refuses_to_overwrite(tmp_path, capsys, one_thread):
+    weights, out = tmp_path / "w.safetensors", tmp_path / "demo"
+    write_tiny_weights(weights)
+    result = run_demo(out, seed=3, weights=weights, resolution=32)
     scene = load_scene(out / "scene.npz")
-    assert len(scene.points) == 6000 and scene.num_objects >= 3
-    assert (out / "render.png").stat().st_size > 10_000
-    assert "objects" in capsys.readouterr().out
+    assert len(scene.points) == 80_000 and scene.num_objects >= 3
+    document = json.loads((out / "detections.json").read_text())
+    # The tiny model calls every proposal a confident chair.
+    assert len(document["objects"]) == len(result["objects"]) > 0
+    assert {o["class"] for o in document["objects"]} == {"chair"}
+    assert all((out / o["mesh"]).is_file() for o in document["objects"])
+    for name in ("render.png", "scene.glb", "viewer.html"):
+        assert (out / name).stat().st_size > 1000
+    for task in ("detection", "completion"):
+        assert set(result["scores"][task]) == {"mAP@0.25", "mAP@0.5"}
+        assert all(0.0 <= v <= 1.0 for v in result["scores"][task].values())
+    printed = capsys.readouterr().out
+    assert "chair" in printed and "completion" in printed and "mAP@0.5" in printed
     with pytest.raises(InputError, match="--force"):
-        run_demo(out, seed=3, num_points=6000)
-    assert main(["demo", "--out", str(out)]) == 2
+        run_demo(out, seed=3, weights=weights)
+    assert main(["demo", "--out", str(out), "--weights", str(weights)]) == 2
     assert "--force" in capsys.readouterr().err
+
+
+def test_a_room_scored_against_itself_is_perfect():
+    import numpy as np
+    import trimesh
+
+    from rfdnet.api import DetectedObject
+    from rfdnet.model.rfdnet import place_mesh
+
+    boxes = np.array([[0.0, 0.0, 0.4, 1.0, 0.8, 0.8, 0.3], [2.0, 1.0, 0.5, 0.5, 0.5, 1.0, -1.0]])
+    classes = np.array([0, 1])
+    cube = trimesh.creation.box((1.0, 1.0, 1.0))
+    objects = [DetectedObject("x", int(c), 0.9, b, place_mesh(cube, b)) for b, c in zip(boxes, classes)]
+    scores = score_room(objects, boxes, classes, [cube, cube])
+    assert scores["detection"] == {"mAP@0.25": 1.0, "mAP@0.5": 1.0}
+    assert scores["completion"] == {"mAP@0.25": 1.0, "mAP@0.5": 1.0}
+    # Only one of the two objects found: the missed class scores 0, so mAP is a half.
+    half = score_room(objects[:1], boxes, classes, [cube, cube])
+    assert half["detection"]["mAP@0.5"] == pytest.approx(0.5)

@@ -7,7 +7,7 @@ import pytest
 
 from rfdnet.cli import main
 from rfdnet.data.scene import load_shape_mesh
-from rfdnet.model.rfdnet import RfDNet, place_mesh
+from rfdnet.model.rfdnet import place_mesh
 from test_api import write_dataset, write_tiny_weights
 
 SECTIONS = {
@@ -64,7 +64,11 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
         "proposals": np.arange(s.num_objects),
         "meshes": [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
     } for s in scenes])
-    monkeypatch.setattr(RfDNet, "reconstruct", lambda self, points, **kwargs: [next(truths)])
+    def predict(network, scene, index, steps):
+        truth = next(truths)
+        return truth, truth
+
+    monkeypatch.setattr("rfdnet.evaluate.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     _check_layout(metrics)
@@ -73,6 +77,7 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     rec = metrics["reconstruction"]
     assert metrics["counts"]["reconstructed_objects"] == 4
     assert min(rec["iou_16"], rec["iou_32"], rec["iou_64"]) > 0.99 and rec["fscore@0.02"] > 0.95
+    assert rec["occupancy_iou"] > 0.99
     # Two independent dense samplings of one surface: their spacing, not the mesh, keeps F@1% below 1.
     assert 0.9 < rec["fscore"] == rec["fscore@0.01"] <= 1.0
     assert rec["chamfer_l1"] < 0.01

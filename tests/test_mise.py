@@ -58,6 +58,23 @@ def test_mesh_iou_of_cubes_offset_by_half_a_side_is_one_third():
     assert mesh_iou(a, far) == 0.0
 
 
+def test_mesh_iou_equals_voxelising_both_solids_on_one_shared_grid():
+    from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
+
+    size = 0.047
+    a = trimesh.creation.cylinder(radius=0.4, height=0.7)
+    a.apply_transform(trimesh.transformations.rotation_matrix(0.4, [1, 1, 0]))
+    a.apply_translation([1.03, -0.51, 0.62])
+    b = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
+    b.apply_translation([1.31, -0.32, 0.55])
+    lo = np.floor(np.minimum(a.bounds[0], b.bounds[0]) / size) * size
+    centers = voxel_centers(lo, np.maximum(a.bounds[1], b.bounds[1]), size)
+    in_a, in_b = solid_occupancy(a, centers), solid_occupancy(b, centers)
+    expected = np.count_nonzero(in_a & in_b) / np.count_nonzero(in_a | in_b)
+    assert 0.1 < expected < 0.9
+    assert mesh_iou(a, b) == pytest.approx(expected, abs=1e-12)
+
+
 def test_completion_map_matches_by_mesh_iou():
     from rfdnet.eval.completion import evaluate_completion
 

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import trimesh
 
 from rfdnet.eval.ap import evaluate_instances
-from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
+from rfdnet.eval.voxelize import solid_voxels, voxel_set_iou
 
 COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of RfD-Net's completion evaluation
 
@@ -17,18 +19,19 @@ def mesh_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, voxel_size: float
     Both meshes are trimesh meshes in the scene frame (metres); a voxel is occupied when its centre
     lies inside the solid. Returns a float in [0, 1]; 0 when the solids do not overlap.
     """
+    return _solid_iou(mesh_a, mesh_b, lambda mesh: solid_voxels(mesh, voxel_size))
+
+
+def _solid_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, solid: Callable[[trimesh.Trimesh], np.ndarray]
+               ) -> float:
+    """mesh_iou with `solid` giving each mesh's voxel keys (solid_voxels, or a cache of it)."""
     if mesh_a.is_empty or mesh_b.is_empty:
         return 0.0
     (lo_a, hi_a), (lo_b, hi_b) = mesh_a.bounds, mesh_b.bounds
     if np.any(np.maximum(lo_a, lo_b) >= np.minimum(hi_a, hi_b)):
         return 0.0
-    # Anchor the grid to multiples of the voxel size so the result does not depend on argument order.
-    lo = np.floor(np.minimum(lo_a, lo_b) / voxel_size) * voxel_size
-    hi = np.maximum(hi_a, hi_b)
-    centers = voxel_centers(lo, hi, voxel_size)
-    a, b = solid_occupancy(mesh_a, centers), solid_occupancy(mesh_b, centers)
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 0.0
+    # One lattice anchored at the origin, so the result does not depend on argument order.
+    return voxel_set_iou(solid(mesh_a), solid(mesh_b))
 
 
 def evaluate_completion(
@@ -45,9 +48,17 @@ def evaluate_completion(
     (rfdnet.eval.ap): each prediction takes its best same-class ground-truth mesh by IoU.
     -> {threshold: {"mAP", "AP", "AR"}}.
     """
+    voxels: dict[int, np.ndarray] = {}  # each mesh voxelised once, however many pairs it is in
+
+    def solid(mesh: trimesh.Trimesh) -> np.ndarray:
+        if id(mesh) not in voxels:
+            voxels[id(mesh)] = solid_voxels(mesh, voxel_size)
+        return voxels[id(mesh)]
+
     def overlap(scene: int, pred_idx: np.ndarray, gt_idx: np.ndarray) -> np.ndarray:
         pred_meshes, gt_meshes = predictions[scene]["meshes"], ground_truths[scene]["meshes"]
-        return np.array([[mesh_iou(pred_meshes[p], gt_meshes[g], voxel_size) for g in gt_idx] for p in pred_idx]).reshape(len(pred_idx), len(gt_idx))
+        return np.array([[_solid_iou(pred_meshes[p], gt_meshes[g], solid) for g in gt_idx] for p in pred_idx]
+                        ).reshape(len(pred_idx), len(gt_idx))
 
     return evaluate_instances(
         [np.asarray(p["classes"], dtype=np.int64) for p in predictions],

@@ -26,3 +26,30 @@ def solid_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     if near.any():
         inside[near] = mesh.contains(points[near])
     return inside
+
+
+_KEY_OFFSET = 1 << 20  # cell indices within +-2^20 voxels of the origin pack into one int64
+
+
+def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:
+    """The cells of the lattice of pitch `voxel_size` anchored at the origin whose centres lie
+    inside the solid of `mesh`, as sorted int64 keys (one per cell). -> (V,) int64.
+
+    Two meshes voxelised this way share one grid, so their IoU needs each mesh voxelised once.
+    """
+    if mesh.is_empty or len(mesh.faces) == 0:
+        return np.zeros(0, dtype=np.int64)
+    lo, hi = mesh.bounds
+    first = np.floor(lo / voxel_size).astype(np.int64)
+    counts = np.maximum(np.ceil(hi / voxel_size).astype(np.int64) - first, 1)
+    axes = [first[d] + np.arange(counts[d]) for d in range(3)]
+    cells = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    cells = cells[solid_occupancy(mesh, (cells + 0.5) * voxel_size)] + _KEY_OFFSET
+    return np.sort((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
+
+
+def voxel_set_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """IoU of two cell sets from solid_voxels. a: (V_a,), b: (V_b,) -> float in [0, 1]."""
+    inter = len(np.intersect1d(a, b, assume_unique=True))
+    union = len(a) + len(b) - inter
+    return inter / union if union else 0.0

@@ -9,6 +9,8 @@ turn each code into a mesh, placed in the scene by its predicted box.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -146,18 +148,32 @@ class RfDNet(nn.Module):
             det["meshes"] = []
             if len(unique) == 0:
                 continue
-            index = torch.as_tensor(unique, device=points.device)[None]
-            boxes = _take(all_boxes[b:b + 1], index)
-            features = _take(out["proposal_features"][b:b + 1].transpose(1, 2), index)
-            code = self.encode(points[b:b + 1, :, :3], boxes, features)["code"][0]
-            folded = self.decoder.fold(code)
-            meshes, _ = extract_meshes(
-                lambda p, o: self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu(),
-                len(unique), sc.mesh_resolution0, steps, sc.mesh_threshold,
-            )
-            placed = [place_mesh(m, box) for m, box in zip(meshes, boxes[0].cpu().numpy())]
+            boxes, field = self.occupancy_fields(points[b:b + 1], all_boxes[b:b + 1],
+                                                 out["proposal_features"][b:b + 1], unique)
+            meshes, _ = extract_meshes(field, len(unique), sc.mesh_resolution0, steps, sc.mesh_threshold)
+            placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
         return detections
+
+    @torch.no_grad()
+    def occupancy_fields(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray
+                         ) -> tuple[np.ndarray, Callable[[Tensor, Tensor], Tensor]]:
+        """The test-time (z = 0) occupancy fields of some proposals of one scene.
+
+        points: (1, N, 3 + F); boxes: (1, K, 7) decoded; proposal_features: (1, D_p, K); proposals:
+        (P,) indices into K. -> (their boxes (P, 7) numpy, fn(points (Q, 3) canonical, object (Q,))
+        -> (Q,) logits on the CPU), fn as MISE takes it.
+        """
+        index = torch.as_tensor(proposals, device=points.device)[None]
+        chosen = _take(boxes, index)
+        features = _take(proposal_features.transpose(1, 2), index)
+        code = self.encode(points[..., :3], chosen, features)["code"][0]
+        folded = self.decoder.fold(code)
+
+        def field(p: Tensor, o: Tensor) -> Tensor:
+            return self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu()
+
+        return chosen[0].cpu().numpy(), field
 
 
 def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:

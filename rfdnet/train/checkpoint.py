@@ -111,7 +111,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
         raise InputError(f"{path}: no such checkpoint")
     try:
         checkpoint = torch.load(path, map_location=map_location, weights_only=True)
-    except (RuntimeError, EOFError, struct.error, pickle.UnpicklingError, zipfile.BadZipFile) as exc:
+    except (RuntimeError, EOFError, struct.error, pickle.UnpicklingError, zipfile.BadZipFile):
         raise InputError(f"{path}: not a readable checkpoint (damaged, or not a torch file)") from None
     if not isinstance(checkpoint, dict) or checkpoint.get("format_version") != FORMAT_VERSION:
         raise InputError(f"{path}: not an rfdnet checkpoint (format version {FORMAT_VERSION})")

@@ -1,0 +1,120 @@
+"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid, and a bf16 check.
+
+    python benchmarks/bench_mesh.py --weights W --data DIR [--scenes 2] [--report docs/results/mesh.md]
+
+The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
+occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
+occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the
+volumetric IoU of the two meshes (canonical frame, voxels of 1/128). bf16: the MISE extraction at
+128^3 under CPU autocast, its speed and its meshes' IoU against fp32.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
+from rfdnet.data.scene import load_scene, read_split, scene_path
+from rfdnet.eval.completion import mesh_iou
+from rfdnet.fileio import write_text
+from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh
+from rfdnet.model.detector import decode_boxes, postprocess
+from rfdnet.weights import load_weights
+
+IOU_VOXEL = 1.0 / 128  # canonical frame: the unit box
+
+
+def timed(fn):
+    start = time.perf_counter()
+    value = fn()
+    return value, time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", required=True)
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--scenes", type=int, default=2)
+    parser.add_argument("--report", default="docs/results/mesh.md")
+    args = parser.parse_args()
+    network = load_weights(args.weights).eval()
+    sc = network.config.shape
+
+    fields = []  # (field fn, number of objects)
+    for index, scene_id in enumerate(read_split(args.data, "test")[:args.scenes]):
+        points = prepare_points(load_scene(scene_path(args.data, scene_id)).points, network.config, seed=index)
+        with torch.no_grad():
+            out = network.detector(points)
+        proposals = postprocess(out, nms_iou=network.config.detector.nms_iou, per_class=False,
+                                score_threshold=DEFAULT_SCORE_THRESHOLD)[0]["proposals"]
+        if len(proposals):
+            _, field = network.occupancy_fields(points, decode_boxes(out), out["proposal_features"], proposals)
+            fields.append((field, len(proposals)))
+    objects = sum(n for _, n in fields)
+    if not objects:
+        raise SystemExit("no detections above the score threshold in these scenes")
+
+    rows, reference = [], {}
+    for steps in range(3):
+        resolution = sc.mesh_resolution0 * 2**steps
+        mise_s = dense_s = mise_q = dense_q = 0.0
+        ious = []
+        for k, (field, n) in enumerate(fields):
+            (mise, queries), seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, steps))
+            mise_s, mise_q = mise_s + seconds, mise_q + queries
+            (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
+            dense, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
+            dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
+            ious += [mesh_iou(a, b, IOU_VOXEL) for a, b in zip(mise, dense) if not (a.is_empty and b.is_empty)]
+            if steps == 2:
+                reference[k] = mise
+        rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
+                     float(np.mean(ious)) if ious else float("nan"), float(np.min(ious)) if ious else float("nan")))
+        print(rows[-1], flush=True)
+
+    bf16_s, fp32_s, bf16_iou = 0.0, 0.0, []
+    for k, (field, n) in enumerate(fields):
+        _, seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, 2))
+        fp32_s += seconds
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            (meshes, _), seconds = timed(lambda: extract_meshes(lambda p, o: field(p, o).float(), n,
+                                                                sc.mesh_resolution0, 2))
+        bf16_s += seconds
+        bf16_iou += [mesh_iou(a, b, IOU_VOXEL) for a, b in zip(meshes, reference[k]) if not (a.is_empty and b.is_empty)]
+
+    lines = [
+        "# Mesh extraction: MISE against the dense grid",
+        "",
+        f"`python benchmarks/bench_mesh.py --weights {args.weights} --data {args.data} --scenes {args.scenes}` on "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads).",
+        "",
+        f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
+        f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
+        f"{sc.decoder_blocks} CBN blocks, folded eval path). Seconds include marching cubes. IoU: MISE mesh "
+        "against dense mesh of the same object, canonical frame, voxels of 1/128.",
+        "",
+        "| grid | MISE s / object | MISE queries / object | dense s / object | dense queries / object "
+        "| fewer queries | IoU mean | IoU min |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for resolution, ms, mq, ds, dq, iou, iou_min in rows:
+        lines.append(f"| {resolution}³ | {ms:.3f} | {mq:,.0f} | {ds:.3f} | {dq:,.0f} | {dq / mq:.1f}× | {iou:.4f} | "
+                     f"{iou_min:.4f} |")
+    lines += [
+        "",
+        f"bf16 (CPU autocast) MISE at 128³: {bf16_s / objects:.3f} s per object against {fp32_s / objects:.3f} s in "
+        f"fp32; mesh IoU against fp32 mean {np.mean(bf16_iou):.4f}, min {np.min(bf16_iou):.4f}.",
+    ]
+    write_text(args.report, "\n".join(lines) + "\n")
+    print(f"wrote {args.report}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Seconds and peak memory of `model.predict` per scene at 20K / 40K / 80K points and 32 / 64 / 128^3.
+
+    python benchmarks/bench_speed.py [--weights W] [--repeats 3] [--report docs/results/speed.md]
+
+One synthetic room (a seed no training run used, scanned at 80K points) is subsampled to each
+point count and fed to the network as it is (`max_points` = that count, not the config's
+num_points). Each setting runs in its own process, so that its peak RSS is its own: weights,
+network, meshes, everything of one prediction. Detector time is the detector's forward pass;
+mesh time is the rest of `predict` (3D NMS, shape codes, MISE, marching cubes, placement).
+Run it on a quiet machine: other jobs inflate the times.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import torch
+from timing import median_seconds
+
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model, prepare_points
+from rfdnet.data.synth.dataset import SynthConfig, generate_scene
+from rfdnet.data.synth.furniture import ProceduralSource
+from rfdnet.fileio import write_text
+from rfdnet.weights import DEFAULT_WEIGHTS
+
+ROOM_SEED = 7_000_001  # not a training seed
+POINT_COUNTS = (20_000, 40_000, 80_000)
+RESOLUTIONS = (32, 64, 128)
+
+
+def measure(points_file: str, weights: str, count: int, resolution: int, repeats: int) -> dict:
+    """One setting, in this process: median seconds of detector and predict, objects, peak RSS."""
+    model = load_model(weights)
+    points = np.load(points_file)[:count]
+    batch = prepare_points(points, model.config, max_points=count)
+    with torch.no_grad():
+        detector = median_seconds(lambda: model.network.detector(batch), repeats)
+    objects = []
+
+    def predict() -> None:
+        objects[:] = model.predict(points, resolution=resolution, max_points=count)
+
+    total = median_seconds(predict, repeats)
+    return {"points": count, "resolution": resolution, "detector_s": detector, "total_s": total,
+            "mesh_s": max(total - detector, 0.0), "objects": len(objects),
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--report", default="docs/results/speed.md")
+    parser.add_argument("--one", nargs=3, metavar=("POINTS_FILE", "COUNT", "RESOLUTION"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(measure(args.one[0], args.weights, int(args.one[1]), int(args.one[2]), args.repeats)))
+        return
+
+    scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=ROOM_SEED, num_points=max(POINT_COUNTS)),
+                                 ProceduralSource())
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        points_file = os.path.join(tmp, "points.npy")
+        # A random order, so that every prefix is a uniform subsample of the scan.
+        np.save(points_file, np.random.default_rng(0).permutation(scene.points))
+        for count in POINT_COUNTS:
+            for resolution in RESOLUTIONS:
+                result = subprocess.run(
+                    [sys.executable, __file__, "--weights", args.weights, "--repeats", str(args.repeats),
+                     "--one", points_file, str(count), str(resolution)],
+                    check=True, capture_output=True, text=True,
+                )
+                rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
+                print(rows[-1], flush=True)
+
+    lines = [
+        "# Inference speed and memory (CPU)",
+        "",
+        f"`python benchmarks/bench_speed.py --weights {args.weights} --repeats {args.repeats}` on "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"({torch.get_num_threads()} threads).",
+        "",
+        f"One synthetic room (seed {ROOM_SEED}, {scene.num_objects} ground-truth objects), its 80K-point scan "
+        "subsampled to each count and fed to the network at that count. Median of "
+        f"{args.repeats} runs after a warm-up; objects = detections scoring above {DEFAULT_SCORE_THRESHOLD} "
+        "(each gets a mesh). Peak RSS is the whole process (Python, torch, weights, one prediction).",
+        "",
+        "| points | mesh grid | detector s | meshes s | total s per scene | objects | peak RSS MB |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['points']:,} | {r['resolution']}³ | {r['detector_s']:.3f} | {r['mesh_s']:.3f} | "
+                     f"{r['total_s']:.3f} | {r['objects']} | {r['peak_rss_mb']:.0f} |")
+    lines += ["", "Targets of the product issue, at 80K points:"]
+    for resolution, limit in ((64, 1.0), (128, 3.0)):
+        row = next(r for r in rows if r["points"] == max(POINT_COUNTS) and r["resolution"] == resolution)
+        verdict = "met" if row["total_s"] <= limit else "not met"
+        lines.append(f"- {resolution}³: {row['total_s']:.2f} s per scene against <= {limit} s: {verdict}.")
+    peak = max(r["peak_rss_mb"] for r in rows)
+    lines.append(f"- Peak RSS: {peak:.0f} MB at most against <= 1500 MB: {'met' if peak <= 1500 else 'not met'}.")
+    write_text(args.report, "\n".join(lines) + "\n")
+    print(f"wrote {args.report}")
+
+
+if __name__ == "__main__":
+    main()
