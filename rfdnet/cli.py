@@ -28,6 +28,14 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _add_model_args(p: argparse.ArgumentParser) -> None:
+    """The options of every command that runs a trained model."""
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
+                   help="mesh grid (MISE from 32^3; default 128)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+
+
 def _nonneg_int(text: str) -> int:
     try:
         value = int(text)
@@ -177,12 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="a fresh synthetic room through the shipped model, scored against its ground truth")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
     p.add_argument("--seed", type=_nonneg_int, default=20_261_214, help="room seed")
-    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
-    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
-                   help="mesh grid (MISE from 32^3; default 128)")
+    _add_model_args(p)
     p.add_argument("--score-threshold", type=_unit_float, default=0.5,
                    help="objects listed and written score above it (default 0.5)")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
 
@@ -205,28 +210,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("input", help="point cloud file, metres")
     p.add_argument("--out", required=True, help="output folder: detections.json, meshes/, scene.glb, render.png, "
                                                 "viewer.html")
-    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
-    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
-                   help="mesh grid (MISE from 32^3; default 128)")
+    _add_model_args(p)
     p.add_argument("--score-threshold", type=_unit_float, default=0.5,
                    help="keep objects scoring above it, objectness x class probability (default 0.5)")
     p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the scan (default z)")
     p.add_argument("--scale", type=float, default=None, help="multiply the points, e.g. 0.001 for millimetres")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_infer)
 
     p = sub.add_parser("evaluate", help="detection, completion and reconstruction metrics of weights on a split")
     p.add_argument("--data", required=True, help="dataset root")
     p.add_argument("--split", default="test", choices=("train", "val", "test"), help="default test")
-    p.add_argument("--weights", required=True, help="weights file (rfdnet export-weights)")
     p.add_argument("--out", default=None, help="metrics JSON to write")
-    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
-                   help="mesh grid (MISE from 32^3; default 128)")
+    _add_model_args(p)
     p.add_argument("--ap-mode", choices=("voc07", "area"), default="voc07",
                    help="voc07: 11-point AP, the paper's tables (default); area: VoteNet / mmdetection3d")
     p.add_argument("--max-scenes", type=_positive_int, default=None, help="evaluate the first N scenes only")
-    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.set_defaults(func=_cmd_evaluate)
 

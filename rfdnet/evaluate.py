@@ -25,7 +25,7 @@ import torch
 import trimesh
 from tqdm import tqdm
 
-from rfdnet.api import prepare_points, resolve_device, upsampling_steps
+from rfdnet.api import load_model, prepare_points, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
 from rfdnet.data.shape_sampling import surface_points
@@ -40,7 +40,7 @@ from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.detector import postprocess
 from rfdnet.model.rfdnet import RfDNet, place_mesh
-from rfdnet.weights import load_weights
+from rfdnet.weights import DEFAULT_WEIGHTS
 
 IOU_THRESHOLDS = (0.25, 0.5)
 RECONSTRUCTION_MIN_IOU = 0.5
@@ -54,7 +54,7 @@ FSCORE_RULE = "fscore = F-score at 1% of the GT box diagonal (fscore@0.02: at 2%
 def evaluate_model(
     data_root: str | os.PathLike,
     split: str,
-    weights: str | os.PathLike,
+    weights: str | os.PathLike | None = None,
     out: str | os.PathLike | None = None,
     resolution: int | None = None,
     ap_mode: str = "voc07",
@@ -62,8 +62,8 @@ def evaluate_model(
     device: str = "cpu",
     force: bool = False,
 ) -> dict:
-    """Evaluate weights file `weights` on `split` of `data_root`; write JSON to `out` (if given)
-    atomically, print the table, and -> the metrics document (see the module docstring)."""
+    """Evaluate weights file `weights` (default: the shipped weights) on `split` of `data_root`;
+    write JSON to `out` (if given) atomically, print the table; -> the metrics document."""
     start = time.perf_counter()
     if ap_mode not in AP_MODES:
         raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
@@ -74,7 +74,7 @@ def evaluate_model(
     scene_ids = read_split(data_root, split)[:max_scenes]
     if not scene_ids:
         raise InputError(f"{data_root}: split {split!r} has no scenes")
-    network = load_weights(weights, resolve_device(device))
+    network = load_model(weights, device).network
     steps = upsampling_steps(network.config, resolution)
 
     detections, predictions, truths = [], [], []
@@ -89,7 +89,7 @@ def evaluate_model(
     if not any(len(t["boxes"]) for t in truths):
         raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
     metrics = assemble_metrics(data_root, detections, predictions, truths, ap_mode)
-    metrics.update(split=split, weights=str(weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
+    metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
     print(format_metrics(metrics))

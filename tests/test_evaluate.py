@@ -93,3 +93,11 @@ def test_a_split_without_objects_is_a_one_line_error(tmp_path, dataset, capsys):
     assert main(["evaluate", "--data", str(data), "--split", "val", "--weights", str(weights)]) == 2
     err = capsys.readouterr().err.strip()
     assert "no ground-truth objects" in err and "\n" not in err
+
+
+def test_evaluate_defaults_to_the_shipped_weights(tmp_path, dataset, monkeypatch, one_thread):
+    data, weights, _ = dataset
+    monkeypatch.setattr("rfdnet.api.DEFAULT_WEIGHTS", weights)
+    out = tmp_path / "default.json"
+    assert main(["evaluate", "--data", str(data), "--resolution", "32", "--max-scenes", "1", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["counts"]["scenes"] == 1

@@ -60,8 +60,10 @@ def test_infer_writes_every_output(tmp_path, scan, capsys, one_thread):
     ("no_weights", "no shipped weights in this build"),
     ("cuda", "no CUDA GPU"),
 ])
-def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, case, message):
+def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, monkeypatch, case, message):
     ply, weights = scan
+    # A build without shipped weights, whatever this checkout ships.
+    monkeypatch.setattr("rfdnet.api.DEFAULT_WEIGHTS", tmp_path / "absent.safetensors")
     if case == "cuda" and torch.cuda.is_available():
         pytest.skip("needs a machine without CUDA")
     (tmp_path / "room.foo").write_text("1 2 3\n")
