@@ -71,12 +71,27 @@ def evaluate_model(
         raise InputError(f"{out}: is a folder; name a .json file")
     if out is not None and Path(out).exists() and not force:
         raise InputError(f"{out}: exists; pass --force to overwrite")
+    network = load_model(weights, device).network
+    steps = upsampling_steps(network.config, resolution)
+    split_predictions = predict_split(network, data_root, split, steps, max_scenes)
+    metrics = assemble_metrics(data_root, *split_predictions, ap_mode)
+    metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights),
+                   resolution=network.config.shape.mesh_resolution0 * 2**steps)
+    if out is not None:
+        write_text(out, json.dumps(metrics, indent=2) + "\n")
+    print(format_metrics(metrics))
+    where = f"; wrote {out}" if out is not None else ""
+    print(f"{metrics['counts']['scenes']} scenes of {split} in {time.perf_counter() - start:.1f} s{where}")
+    return metrics
+
+
+def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps: int,
+                  max_scenes: int | None = None) -> tuple[list[dict], list[dict], list[dict]]:
+    """Run the network over (the first `max_scenes` of) a split. -> per scene (detections without
+    meshes, detections with meshes, ground truth), what assemble_metrics takes, in any AP mode."""
     scene_ids = read_split(data_root, split)[:max_scenes]
     if not scene_ids:
         raise InputError(f"{data_root}: split {split!r} has no scenes")
-    network = load_model(weights, device).network
-    steps = upsampling_steps(network.config, resolution)
-
     detections, predictions, truths = [], [], []
     for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
         scene = load_scene(scene_path(data_root, scene_id))
@@ -88,14 +103,7 @@ def evaluate_model(
         truths.append(ground_truth(data_root, scene))
     if not any(len(t["boxes"]) for t in truths):
         raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
-    metrics = assemble_metrics(data_root, detections, predictions, truths, ap_mode)
-    metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights), resolution=network.config.shape.mesh_resolution0 * 2**steps)
-    if out is not None:
-        write_text(out, json.dumps(metrics, indent=2) + "\n")
-    print(format_metrics(metrics))
-    where = f"; wrote {out}" if out is not None else ""
-    print(f"{len(scene_ids)} scenes of {split} in {time.perf_counter() - start:.1f} s{where}")
-    return metrics
+    return detections, predictions, truths
 
 
 # Completion and reconstruction mesh the detections scoring at least this: the ranking below it only

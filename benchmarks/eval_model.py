@@ -1,0 +1,45 @@
+"""`rfdnet evaluate` in both AP modes from one pass of the network over a split.
+
+    python benchmarks/eval_model.py --weights W --data DIR [--split test] [--resolution 128] --out-prefix PREFIX
+
+Writes PREFIX.voc07.json and PREFIX.area.json, the documents `rfdnet evaluate --ap-mode voc07|area`
+writes, plus the seconds the pass took.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from rfdnet.api import load_model, upsampling_steps
+from rfdnet.eval.ap import AP_MODES
+from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split
+from rfdnet.fileio import write_text
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", required=True)
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--split", default="test")
+    parser.add_argument("--resolution", type=int, default=None)
+    parser.add_argument("--max-scenes", type=int, default=None)
+    parser.add_argument("--out-prefix", required=True)
+    args = parser.parse_args()
+    network = load_model(args.weights).network
+    steps = upsampling_steps(network.config, args.resolution)
+    start = time.perf_counter()
+    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes)
+    seconds = time.perf_counter() - start
+    for mode in AP_MODES:
+        metrics = assemble_metrics(args.data, *predictions, mode)
+        metrics.update(split=args.split, weights=args.weights, resolution=network.config.shape.mesh_resolution0 * 2**steps,
+                       network_seconds=seconds)
+        write_text(f"{args.out_prefix}.{mode}.json", json.dumps(metrics, indent=2) + "\n")
+        print(format_metrics(metrics))
+    print(f"{metrics['counts']['scenes']} scenes, network and meshes {seconds:.0f} s; wrote {args.out_prefix}.*.json")
+
+
+if __name__ == "__main__":
+    main()
