@@ -3,12 +3,12 @@
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 
 __version__ = "0.1.0"
-__all__ = ["CLASS_NAMES", "NUM_CLASSES", "DetectedObject", "RfDNet", "__version__", "load_model"]
+__all__ = ["CLASS_NAMES", "NUM_CLASSES", "DetectedObject", "RfDNet", "__version__", "load_model", "predict"]
 
 
 def __getattr__(name: str):
     # The network imports torch; `rfdnet` itself stays light for the commands that do not need it.
-    if name in ("load_model", "DetectedObject"):
+    if name in ("load_model", "predict", "DetectedObject"):
         from rfdnet import api
 
         return getattr(api, name)

@@ -1,4 +1,5 @@
-"""The Python entry point (contract): `model = load_model(); objects = model.predict(points)`.
+"""The Python entry point (contract): `model = load_model(); objects = model.predict(points)`,
+or `rfdnet.predict(points)` with the shipped model.
 
 Points are a scan in the scene frame: metres, Z up, (N, 3) or (N, >3) with the extra columns
 (colours, normals, ...) ignored. Each detected object comes back with its class, score, box and
@@ -7,6 +8,7 @@ its mesh placed in the scene.
 
 from __future__ import annotations
 
+import functools
 import os
 from dataclasses import dataclass
 
@@ -134,3 +136,14 @@ def load_model(path: str | os.PathLike | None = None, device: str | torch.device
         path = DEFAULT_WEIGHTS
     device = resolve_device(device)
     return Predictor(load_weights(path, device), device, read_metadata(path))
+
+
+@functools.lru_cache(maxsize=2)
+def _shipped_model(device: str) -> Predictor:
+    return load_model(None, device)
+
+
+def predict(points: np.ndarray, resolution: int | None = None, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
+            device: str = "cpu") -> list[DetectedObject]:
+    """The shipped model on one scan in one call (loaded once per device): Predictor.predict."""
+    return _shipped_model(str(resolve_device(device))).predict(points, resolution, score_threshold)

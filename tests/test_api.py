@@ -188,6 +188,22 @@ def test_predict_returns_placed_objects_and_ignores_extra_columns(tmp_path, one_
         model.predict(scene.points[:, :2])
 
 
+def test_module_level_predict_uses_the_shipped_weights(tmp_path, monkeypatch, one_thread):
+    import rfdnet
+    from rfdnet.api import _shipped_model
+
+    scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
+    write_tiny_weights(tmp_path / "w.safetensors")
+    monkeypatch.setattr("rfdnet.api.DEFAULT_WEIGHTS", tmp_path / "w.safetensors")
+    _shipped_model.cache_clear()
+    try:
+        objects = rfdnet.predict(scene.points, resolution=32)
+        expected = rfdnet.load_model(tmp_path / "w.safetensors").predict(scene.points, resolution=32)
+        assert objects and [o.box.tolist() for o in objects] == [o.box.tolist() for o in expected]
+    finally:
+        _shipped_model.cache_clear()
+
+
 def test_export_of_checkpoints_from_rfdnet_train(tmp_path, one_thread):
     import dataclasses
 
