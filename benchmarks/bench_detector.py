@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-from pathlib import Path
 
 import torch
 
@@ -19,6 +18,7 @@ from timing import best_seconds
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.model.detector import VoteNetDetector, postprocess
+from rfdnet.fileio import write_text
 from rfdnet.model.losses import detection_loss
 
 
@@ -67,7 +67,7 @@ def main() -> None:
         *[f"| {n} | {p} | {s:.2f} | {i:.2f} |" for n, p, s, i in rows],
         "",
     ]
-    Path(args.report).write_text("\n".join(lines))
+    write_text(args.report, "\n".join(lines))
     print(f"wrote {args.report}")
 
 
