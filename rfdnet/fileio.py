@@ -1,17 +1,20 @@
-"""Atomic file output: a reader never sees a half-written file, a crash never leaves one."""
+"""Atomic file output (a reader never sees a half-written file, a crash never leaves one), and JSON input."""
 
 from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import os
 import shutil
 import tempfile
 import zipfile
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
+
+from rfdnet.errors import InputError
 
 
 @contextlib.contextmanager
@@ -94,3 +97,16 @@ def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+def read_json(path: str | os.PathLike, missing: str = "no such file") -> Any:
+    """The JSON document at `path`; InputError "<path>: <missing>" when there is no such file and
+    "<path>: not valid JSON (...)" when it does not parse."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {missing}")
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        detail = f"{exc.msg} at line {exc.lineno}" if isinstance(exc, json.JSONDecodeError) else exc.__class__.__name__
+        raise InputError(f"{path}: not valid JSON ({detail})") from None

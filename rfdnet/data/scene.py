@@ -17,7 +17,7 @@ import trimesh
 
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.errors import InputError
-from rfdnet.fileio import atomic_path, save_npz, write_text
+from rfdnet.fileio import atomic_path, read_json, save_npz, write_text
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "val", "test")
@@ -148,10 +148,7 @@ def read_meta(root: str | os.PathLike) -> dict:
     path = Path(root) / "meta.json"
     if not path.is_file():
         raise InputError(f"{root}: not a dataset root (no meta.json)")
-    try:
-        return json.loads(path.read_text())
-    except ValueError:
-        raise InputError(f"{path}: not valid JSON") from None
+    return read_json(path)
 
 
 def write_split(root: str | os.PathLike, split: str, scene_ids: list[str]) -> None:

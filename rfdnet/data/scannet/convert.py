@@ -30,7 +30,7 @@ from rfdnet.data.scene import SPLITS, Scene, save_scene, scene_path, write_meta,
 from rfdnet.data.shapes.library import ImportConfig, ModelItem, import_library
 from rfdnet.data.shapes.shapenet import MODEL_AXES, shapenet_items
 from rfdnet.errors import InputError
-from rfdnet.fileio import write_text
+from rfdnet.fileio import read_json, write_text
 from rfdnet.geometry.transforms import rotz
 
 SPLIT_LISTS = {
@@ -131,13 +131,7 @@ def read_instances(
 
 
 def _read_json(path: str | os.PathLike) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file")
-    try:
-        return json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.__class__.__name__})") from None
+    return read_json(path)
 
 
 def match_instances(

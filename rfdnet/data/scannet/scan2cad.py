@@ -9,7 +9,6 @@ axisAlignment @ inv(M_scan) @ M_model @ v.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +18,7 @@ from scipy.spatial.transform import Rotation
 
 from rfdnet.data.shapes.shapenet import SYNSET_CLASSES
 from rfdnet.errors import InputError
+from rfdnet.fileio import read_json
 from rfdnet.geometry.transforms import wrap_angle
 
 
@@ -66,10 +66,8 @@ def trs_matrix(trs: dict) -> np.ndarray:
 def load_annotations(path: str | os.PathLike) -> dict[str, ScanAnnotation]:
     """Read `full_annotations.json` -> {scan id: ScanAnnotation}; a missing or malformed file raises InputError."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such file (Scan2CAD full_annotations.json)")
+    entries = read_json(path, missing="no such file (Scan2CAD full_annotations.json)")
     try:
-        entries = json.loads(path.read_text())
         annotations = {}
         for entry in entries:
             models = [

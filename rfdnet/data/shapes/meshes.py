@@ -15,7 +15,6 @@ sets the scale); `licence` and `author` go to the index.
 from __future__ import annotations
 
 import fnmatch
-import json
 from functools import partial
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from rfdnet.classes import BACKGROUND_ID, CLASS_IDS
 from rfdnet.data.shapes.canonical import apply_rotation, axes_rotation
 from rfdnet.data.shapes.library import ModelItem, slug
 from rfdnet.errors import InputError
+from rfdnet.fileio import read_json
 
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".glb")
 OTHER = "other"
@@ -33,13 +33,7 @@ OTHER = "other"
 
 def read_class_map(path: str | Path) -> dict:
     """The parsed MAP.json with defaults filled in; anything malformed raises InputError."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such class map")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
+    doc = read_json(path, missing="no such class map")
     classes = doc.get("classes") if isinstance(doc, dict) else None
     if not isinstance(classes, dict) or not classes:
         raise InputError(f'{path}: needs a "classes" object mapping path patterns to class names')
