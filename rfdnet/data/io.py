@@ -27,6 +27,7 @@ from typing import Callable, Iterator
 import numpy as np
 from numpy.lib.recfunctions import structured_to_unstructured
 
+from rfdnet.data.ply import read_ply_header
 from rfdnet.errors import InputError
 from rfdnet.fileio import atomic_dir
 
@@ -98,64 +99,13 @@ def read_point_table(path: str | os.PathLike) -> np.ndarray:
 
 # --- PLY ------------------------------------------------------------------------------------------
 
-_PLY_TYPES = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
-_PLY_FORMATS = {"ascii": None, "binary_little_endian": "<", "binary_big_endian": ">"}
-
-
 def _read_ply(path: Path) -> np.ndarray:
     data = path.read_bytes()
-    if not data.startswith(b"ply"):
-        raise InputError(f"{path}: not a PLY file (no 'ply' magic)")
-    end = data.find(b"end_header")
-    newline = data.find(b"\n", end)
-    if end < 0 or newline < 0:
-        raise InputError(f"{path}: truncated PLY header (no end_header line)")
-    try:
-        header = data[:end].decode("ascii").splitlines()
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: PLY header is not text") from None
-    order, elements = _parse_ply_header(header, path)
-    body = data[newline + 1:]
+    order, elements, start = read_ply_header(data, path)
+    body = data[start:]
     if order is None:
         return _ply_ascii_vertices(body, elements, path)
     return _ply_binary_vertices(body, order, elements, path)
-
-
-def _parse_ply_header(lines: list[str], path: Path) -> tuple[str | None, list[tuple[str, int, list]]]:
-    """-> byte order ('<', '>', None for ascii) and [(element, count, properties)]; a property is
-    (name, numpy type) or, for a list, (name, count type, item type)."""
-    fmt, elements = "", []
-    for line in lines[1:]:
-        words = line.split()
-        if not words or words[0] in ("comment", "obj_info"):
-            continue
-        if words[0] == "format" and len(words) >= 2:
-            fmt = words[1]
-        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
-            elements.append((words[1], int(words[2]), []))
-        elif words[0] == "property" and elements and len(words) == 3 and words[1] in _PLY_TYPES:
-            elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
-        elif (words[0] == "property" and elements and len(words) == 5 and words[1] == "list"
-              and words[2] in _PLY_TYPES and words[3] in _PLY_TYPES):
-            elements[-1][2].append((words[4], _PLY_TYPES[words[2]], _PLY_TYPES[words[3]]))
-        else:
-            raise InputError(f"{path}: malformed PLY header line {line.strip()!r}")
-    if fmt not in _PLY_FORMATS:
-        raise InputError(f"{path}: unknown PLY format {fmt!r}; expected one of {', '.join(_PLY_FORMATS)}")
-    vertex = next((e for e in elements if e[0] == "vertex"), None)
-    if vertex is None:
-        raise InputError(f"{path}: PLY file has no vertex element")
-    names = [p[0] for p in vertex[2]]
-    if not {"x", "y", "z"} <= set(names):
-        raise InputError(f"{path}: PLY vertex element has no x, y, z properties (has {', '.join(names)})")
-    if any(len(p) == 3 for p in vertex[2]):
-        raise InputError(f"{path}: PLY vertex element with list properties is not supported")
-    return _PLY_FORMATS[fmt], elements
 
 
 def _xyz_first(names: list[str], columns: np.ndarray) -> np.ndarray:
@@ -170,11 +120,12 @@ def _ply_ascii_vertices(body: bytes, elements: list, path: Path) -> np.ndarray:
         lines = [line for line in body.decode("ascii").splitlines() if line.strip()]
     except UnicodeDecodeError:
         raise InputError(f"{path}: ascii PLY with non-text data") from None
-    needed = sum(count for _, count, _ in elements)
+    needed = sum(e.count for e in elements)
     if len(lines) < needed:
         raise InputError(f"{path}: truncated PLY: the header promises {needed} data lines, the file has {len(lines)}")
     start = 0
-    for name, count, props in elements:  # ascii: one line per element record
+    for element in elements:  # ascii: one line per element record
+        name, count, props = element.name, element.count, element.props
         if name == "vertex":
             table = _loadtxt(lines[start:start + count], None, path, "vertex lines")
             if count and table.shape[1] != len(props):
@@ -188,8 +139,9 @@ def _ply_ascii_vertices(body: bytes, elements: list, path: Path) -> np.ndarray:
 
 def _ply_binary_vertices(body: bytes, order: str, elements: list, path: Path) -> np.ndarray:
     offset, table = 0, None
-    for name, count, props in elements:
-        if all(len(p) == 2 for p in props):
+    for element in elements:
+        name, count, props = element.name, element.count, element.props
+        if not element.has_lists:
             dtype = np.dtype([(p[0], order + p[1]) for p in props])
             _need(body, offset, dtype.itemsize * count, path, name)
             if name == "vertex":
