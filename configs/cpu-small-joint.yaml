@@ -2,5 +2,5 @@
 # (rfdnet train --stage joint --init COMPLETION_RUN/last.pt).
 base: cpu-small.yaml
 train:
-  epochs: 35
-  lr_step_epochs: 25
+  epochs: 30
+  lr_step_epochs: 20

@@ -135,6 +135,10 @@ def _cmd_shapes_import(args: argparse.Namespace) -> None:
         if not args.root or not args.class_map:
             raise InputError("--source meshes needs --root DIR and --class-map MAP.json")
         items = mesh_items(args.root, args.class_map)
+    if args.max_distractors is not None:
+        # Every model of the 8 classes, and the first N of the other kinds in the source's order.
+        others = [item for item in items if item.class_id < 0][:args.max_distractors]
+        items = [item for item in items if item.class_id >= 0] + others
     import_library(Path(args.out), items, workers=args.workers, force=args.force)
 
 
@@ -254,6 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--catalog", nargs="+", help="Sweet Home 3D .sh3f catalogue(s) (--source sweethome3d)")
     p.add_argument("--root", help="ShapeNetCore v2 folder (--source shapenet) or mesh folder (--source meshes)")
     p.add_argument("--synsets", nargs="+", help="ShapeNet synsets to import (default: the 8 classes')")
+    p.add_argument("--max-distractors", type=_nonneg_int, default=None,
+                   help="import the first N models of other kinds only (default: all of them)")
     p.add_argument("--class-map", help="MAP.json: path patterns -> class names (--source meshes)")
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
     p.add_argument("--force", action="store_true", help="redo shapes already in the library")

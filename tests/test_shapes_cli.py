@@ -46,3 +46,23 @@ def test_import_command_writes_a_library(tmp_path, capsys):
     (entry,) = json.loads((lib / "index.json").read_text())["shapes"]
     assert entry["id"] == "sh3d-one-bin" and entry["class"] == "trash_bin" and entry["size_m"] == [0.3, 0.3, 0.5]
     assert (lib / "shapes" / "sh3d-one-bin.ply").is_file()
+
+
+def test_max_distractors_keeps_every_class_model_and_the_first_others(tmp_path, capsys):
+    catalogue = tmp_path / "Three.sh3f"
+    box = trimesh.creation.box((0.4, 0.7, 0.4))
+    entries = [("bin", "Dustbin", "Office"), ("lamp", "Floor lamp", "Lights"), ("plant", "Plant", "Miscellaneous")]
+    props = ["id=Three", "license=CC-0"]
+    for k, (key, name, category) in enumerate(entries, start=1):
+        props += [f"id#{k}=Three#{key}", f"name#{k}={name}", f"category#{k}={category}", f"model#{k}=/m/{key}.obj",
+                  f"width#{k}=30", f"depth#{k}=30", f"height#{k}=50", f"creator#{k}=Me"]
+    with zipfile.ZipFile(catalogue, "w") as archive:
+        archive.writestr("PluginFurnitureCatalog.properties", "\n".join(props))
+        for key, _, _ in entries:
+            archive.writestr(f"m/{key}.obj", trimesh.exchange.obj.export_obj(box, include_normals=False))
+    lib = tmp_path / "lib"
+    code, _, _ = run(["shapes", "import", "--source", "sweethome3d", "--catalog", str(catalogue), "--out", str(lib),
+                      "--max-distractors", "1"], capsys)
+    assert code == 0
+    shapes = json.loads((lib / "index.json").read_text())["shapes"]
+    assert sorted((e["id"], e["class"]) for e in shapes) == [("sh3d-three-bin", "trash_bin"), ("sh3d-three-lamp", "other")]

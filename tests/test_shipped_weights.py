@@ -1,0 +1,37 @@
+"""The weights that ship with the package: present, small, loadable offline, and working."""
+
+from pathlib import Path
+
+import numpy as np
+
+from rfdnet.config import RfDNetConfig, config_from_dict, load_config
+from rfdnet.weights import DEFAULT_WEIGHTS, read_metadata
+
+
+def test_the_shipped_weights_are_a_small_safetensors_file_with_a_model_card():
+    assert DEFAULT_WEIGHTS.is_file(), "rfdnet/weights/rfdnet-synth.safetensors must ship with the package"
+    assert DEFAULT_WEIGHTS.stat().st_size < 10 * 2**20
+    assert DEFAULT_WEIGHTS.with_suffix(".md").is_file(), "the model card sits beside the weights"
+    meta = read_metadata(DEFAULT_WEIGHTS)
+    assert meta["stages"][0] == "detection" and meta["stages"][-1] == "joint"
+    small = load_config(Path(__file__).resolve().parents[1] / "configs" / "cpu-small.yaml")
+    shipped = config_from_dict(RfDNetConfig, meta["config"])
+    assert shipped.detector == small.detector and shipped.shape == small.shape
+
+
+def test_the_shipped_model_finds_furniture_in_a_fresh_room(one_thread):
+    from rfdnet import load_model
+    from rfdnet.data.synth.dataset import SynthConfig, generate_scene
+    from rfdnet.data.synth.furniture import ProceduralSource
+    from rfdnet.geometry.boxes import iou_3d
+
+    scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=424_242, num_points=40_000), ProceduralSource())
+    objects = load_model().predict(scene.points, resolution=32)
+    assert objects, "no object found in a furnished room"
+    boxes = np.array([o.box for o in objects])
+    overlaps = iou_3d(boxes, scene.boxes.astype(np.float64))
+    # Most confident detections lie on real objects of their class.
+    hits = [overlaps[k].max() > 0.25 and scene.box_classes[overlaps[k].argmax()] == o.class_id
+            for k, o in enumerate(objects)]
+    assert np.mean(hits) >= 0.5, hits
+    assert all(o.mesh is None or (o.mesh.is_watertight and len(o.mesh.faces) > 100) for o in objects)
