@@ -206,8 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     again.add_argument("--force", action="store_true", help="delete the run in --out and start over")
     p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available")
     p.add_argument("--init", default=None,
-                   help="checkpoint a shape stage starts from: a detection run's best.pt for completion, "
-                        "a completion run's for joint")
+                   help="what a shape stage starts from: a detection run's best.pt for completion, "
+                        "a completion run's last.pt for joint, or a weights file (.safetensors)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("infer", help="detect and reconstruct the objects of a scan (PLY, OBJ, OFF, NPY, NPZ, XYZ, PCD)")

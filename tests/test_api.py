@@ -93,6 +93,15 @@ def test_weights_round_trip_keeps_every_tensor(tmp_path):
     np.testing.assert_array_equal(meta["mean_sizes"], REFERENCE_MEAN_SIZES)
 
 
+def test_weights_files_get_an_ordinary_file_mode(tmp_path):
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    save_weights(tmp_path / "w.safetensors", tiny_model())
+    assert (tmp_path / "w.safetensors").stat().st_mode & 0o777 == 0o666 & ~umask, "not mkstemp's 0600"
+
+
 def test_weights_from_a_detection_checkpoint_keep_the_shape_branch_at_init(tmp_path):
     torch.manual_seed(1)
     detector = RfDNet(TINY, REFERENCE_MEAN_SIZES).detector
@@ -221,3 +230,9 @@ def test_export_of_checkpoints_from_rfdnet_train(tmp_path, one_thread):
     loaded = load_weights(tmp_path / "comp.safetensors").state_dict()
     assert all(torch.equal(loaded[k], v) for k, v in trained.items())
     assert read_metadata(tmp_path / "comp.safetensors")["training"]["epoch"] == 1
+    # A weights file (the shipped model, say) is a starting point for more training too.
+    result = train(config, "joint", tmp_path / "data", tmp_path / "joint", device="cpu",
+                   init=tmp_path / "comp.safetensors")
+    assert result.epoch == 1
+    started = torch.load(tmp_path / "joint" / "last.pt", weights_only=True)
+    assert torch.equal(started["mean_sizes"], torch.as_tensor(read_metadata(tmp_path / "comp.safetensors")["mean_sizes"]))

@@ -93,6 +93,17 @@ def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None
         raise InputError(f"{path}: weights do not fit this config ({first})") from None
 
 
+def _load_init(path: Path) -> dict:
+    """The weights a stage starts from: a training checkpoint, or a weights file (`.safetensors`,
+    e.g. the shipped model) as {"model": state dict, "mean_sizes"}."""
+    if path.suffix != ".safetensors":
+        return load_checkpoint(path)
+    from rfdnet.weights import load_weights  # here, not at the top: rfdnet.weights imports rfdnet.train
+
+    network = load_weights(path)
+    return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu()}
+
+
 def trainable_parameters(model: nn.Module, stage: Stage) -> list[nn.Parameter]:
     """The parameters `stage` updates: completion trains the shape branch on a frozen detector."""
     if stage is Stage.COMPLETION:
@@ -213,7 +224,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         mean_sizes = checkpoint["mean_sizes"].numpy()
         initial = None
     elif init is not None:
-        initial = load_checkpoint(init)
+        initial = _load_init(init)
         mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it
     else:
         initial = None
