@@ -14,7 +14,7 @@ import time
 
 from rfdnet.api import load_model, upsampling_steps
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split
+from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split, reconstruction_summary
 from rfdnet.fileio import write_text
 
 
@@ -32,8 +32,9 @@ def main() -> None:
     start = time.perf_counter()
     predictions = predict_split(network, args.data, args.split, steps, args.max_scenes)
     seconds = time.perf_counter() - start
+    reconstruction = reconstruction_summary(args.data, predictions[1], predictions[2])
     for mode in AP_MODES:
-        metrics = assemble_metrics(args.data, *predictions, mode)
+        metrics = assemble_metrics(args.data, *predictions, mode, reconstruction)
         metrics.update(split=args.split, weights=args.weights, resolution=network.config.shape.mesh_resolution0 * 2**steps,
                        network_seconds=seconds)
         write_text(f"{args.out_prefix}.{mode}.json", json.dumps(metrics, indent=2) + "\n")

@@ -133,12 +133,15 @@ def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
 
 
 def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predictions: list[dict], truths: list[dict],
-                     ap_mode: str) -> dict:
+                     ap_mode: str, reconstruction: tuple[dict, int, int] | None = None) -> dict:
     """The metrics document from per-scene detections (boxes), predictions (reconstruct's dicts,
-    with meshes) and ground_truth dicts."""
+    with meshes) and ground_truth dicts. reconstruction: reconstruction_summary's result when it is
+    already computed (it does not depend on the AP mode)."""
     detection = evaluate_detections(detections, truths, IOU_THRESHOLDS, ap_mode)
     completion = evaluate_completion(predictions, truths, IOU_THRESHOLDS, ap_mode)
-    reconstruction, matched, total = reconstruction_summary(data_root, predictions, truths)
+    if reconstruction is None:
+        reconstruction = reconstruction_summary(data_root, predictions, truths)
+    reconstruction, matched, total = reconstruction
     return {
         "ap_mode": ap_mode,
         "detection": _map_section(detection),

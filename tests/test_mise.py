@@ -58,8 +58,8 @@ def test_mesh_iou_of_cubes_offset_by_half_a_side_is_one_third():
     assert mesh_iou(a, far) == 0.0
 
 
-def test_mesh_iou_equals_voxelising_both_solids_on_one_shared_grid():
-    from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
+def test_mesh_iou_counts_the_cells_inside_and_the_cells_the_surface_crosses():
+    from rfdnet.eval.voxelize import solid_occupancy
 
     size = 0.047
     a = trimesh.creation.cylinder(radius=0.4, height=0.7)
@@ -67,12 +67,27 @@ def test_mesh_iou_equals_voxelising_both_solids_on_one_shared_grid():
     a.apply_translation([1.03, -0.51, 0.62])
     b = trimesh.creation.icosphere(subdivisions=3, radius=0.45)
     b.apply_translation([1.31, -0.32, 0.55])
-    lo = np.floor(np.minimum(a.bounds[0], b.bounds[0]) / size) * size
-    centers = voxel_centers(lo, np.maximum(a.bounds[1], b.bounds[1]), size)
-    in_a, in_b = solid_occupancy(a, centers), solid_occupancy(b, centers)
-    expected = np.count_nonzero(in_a & in_b) / np.count_nonzero(in_a | in_b)
+
+    def cells(mesh):  # brute force: every lattice cell with its centre inside or a surface sample in it
+        lo, hi = np.floor(mesh.bounds[0] / size), np.ceil(mesh.bounds[1] / size)
+        grid = np.stack(np.meshgrid(*[np.arange(l, h) for l, h in zip(lo, hi)], indexing="ij"), -1).reshape(-1, 3)
+        inside = grid[solid_occupancy(mesh, (grid + 0.5) * size)]
+        surface = np.floor(trimesh.sample.sample_surface(mesh, 400_000, seed=0)[0] / size)
+        return {tuple(c) for c in np.concatenate([inside, surface]).astype(int)}
+
+    ca, cb = cells(a), cells(b)
+    expected = len(ca & cb) / len(ca | cb)
     assert 0.1 < expected < 0.9
-    assert mesh_iou(a, b) == pytest.approx(expected, abs=1e-12)
+    assert mesh_iou(a, b) == pytest.approx(expected, abs=0.01)
+
+
+def test_mesh_iou_keeps_parts_thinner_than_a_voxel():
+    plate = trimesh.creation.box((1.0, 0.6, 0.02))  # a table top, 2 cm thick
+    plate.apply_translation([0.3, 0.2, 0.75])
+    shifted = plate.copy()
+    shifted.apply_translation([0.25, 0.0, 0.0])
+    assert mesh_iou(plate, plate) == pytest.approx(1.0)
+    assert 0.5 < mesh_iou(plate, shifted) < 0.8  # three quarters overlap, within a voxel's error
 
 
 def test_completion_map_matches_by_mesh_iou():

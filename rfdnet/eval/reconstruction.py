@@ -1,7 +1,7 @@
 """Single-object reconstruction metrics (paper Table 3), in the object's canonical frame.
 
 - voxel IoU of the predicted and ground-truth solids on grids of 16^3, 32^3 and 64^3 over the unit
-  box [-0.5, 0.5]^3;
+  box [-0.5, 0.5]^3 (surface cells and cells with their centre inside, as binvox voxelises);
 - occupancy IoU on the stored occupancy samples of the ground-truth shape;
 - Chamfer-L1 and F-score between surface samples, measured in the object's own metric frame
   (canonical points scaled by the box size) and expressed relative to the box diagonal, so that
@@ -15,18 +15,16 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from rfdnet.data.shape_sampling import surface_points
-from rfdnet.eval.voxelize import solid_occupancy, voxel_centers
+from rfdnet.eval.voxelize import solid_voxels, voxel_set_iou
 
 VOXEL_RESOLUTIONS = (16, 32, 64)
 FSCORE_THRESHOLDS = (0.01, 0.02)  # fractions of the box diagonal
 
 
 def voxel_iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh, resolution: int) -> float:
-    """IoU of two canonical-frame solids voxelised at `resolution`^3 over [-0.5, 0.5]^3."""
-    centers = voxel_centers(np.full(3, -0.5), np.full(3, 0.5), 1.0 / resolution)
-    a, b = solid_occupancy(pred, centers), solid_occupancy(gt, centers)
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 0.0
+    """IoU of two canonical-frame solids voxelised at `resolution`^3 cells over [-0.5, 0.5]^3
+    (rfdnet.eval.voxelize.solid_voxels: surface cells and cells with their centre inside)."""
+    return voxel_set_iou(solid_voxels(pred, 1.0 / resolution), solid_voxels(gt, 1.0 / resolution))
 
 
 def occupancy_iou(pred_occupancy: np.ndarray, gt_occupancy: np.ndarray) -> float:

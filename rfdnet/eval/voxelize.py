@@ -6,13 +6,6 @@ import numpy as np
 import trimesh
 
 
-def voxel_centers(lo: np.ndarray, hi: np.ndarray, voxel_size: float) -> np.ndarray:
-    """Centres of the voxels of size `voxel_size` covering the box [lo, hi]. -> (V, 3)."""
-    counts = np.maximum(np.ceil((np.asarray(hi) - np.asarray(lo)) / voxel_size).astype(int), 1)
-    axes = [lo[d] + (np.arange(counts[d]) + 0.5) * voxel_size for d in range(3)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-
-
 def solid_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Which points lie inside the solid bounded by `mesh` (ray parity). points: (V, 3) -> (V,) bool.
 
@@ -32,10 +25,13 @@ _KEY_OFFSET = 1 << 20  # cell indices within +-2^20 voxels of the origin pack in
 
 
 def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:
-    """The cells of the lattice of pitch `voxel_size` anchored at the origin whose centres lie
-    inside the solid of `mesh`, as sorted int64 keys (one per cell). -> (V,) int64.
+    """The cells of the lattice of pitch `voxel_size` anchored at the origin that the solid of
+    `mesh` occupies: those its surface passes through and those whose centres lie inside it, as
+    sorted int64 keys (one per cell). -> (V,) int64.
 
-    Two meshes voxelised this way share one grid, so their IoU needs each mesh voxelised once.
+    Counting the surface cells is what binvox-style voxelisation (RfD-Net's evaluation) does; it
+    keeps thin parts (a 2 cm table top, chair legs) that no cell centre lies inside. Two meshes
+    voxelised this way share one grid, so their IoU needs each mesh voxelised once.
     """
     if mesh.is_empty or len(mesh.faces) == 0:
         return np.zeros(0, dtype=np.int64)
@@ -44,8 +40,19 @@ def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:
     counts = np.maximum(np.ceil(hi / voxel_size).astype(np.int64) - first, 1)
     axes = [first[d] + np.arange(counts[d]) for d in range(3)]
     cells = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-    cells = cells[solid_occupancy(mesh, (cells + 0.5) * voxel_size)] + _KEY_OFFSET
-    return np.sort((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
+    inside = cells[solid_occupancy(mesh, (cells + 0.5) * voxel_size)]
+    # Faces split until no edge exceeds a third of a cell: their corners and centres then reach the
+    # cells the surface crosses. Each point moves a hair inwards, so that a face lying on a cell
+    # boundary (the flat sides of a box) belongs to the cell on the solid's side, however it rounds.
+    vertices, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=voxel_size / 3,
+                                                       max_iter=20)
+    fine = trimesh.Trimesh(vertices, faces, process=False)
+    nudge = 1e-3 * voxel_size
+    points = np.concatenate([fine.vertices - nudge * fine.vertex_normals,
+                             fine.triangles_center - nudge * fine.face_normals])
+    surface = np.floor(points / voxel_size).astype(np.int64)
+    cells = np.concatenate([inside, surface]) + _KEY_OFFSET
+    return np.unique((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
 
 
 def voxel_set_iou(a: np.ndarray, b: np.ndarray) -> float:
