@@ -21,7 +21,8 @@ def solid_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return inside
 
 
-_KEY_OFFSET = 1 << 20  # cell indices within +-2^20 voxels of the origin pack into one int64
+_KEY_OFFSET = 1 << 20
+SURFACE_SAMPLES_PER_CELL = 20  # cell indices within +-2^20 voxels of the origin pack into one int64
 
 
 def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:
@@ -41,15 +42,13 @@ def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:
     axes = [first[d] + np.arange(counts[d]) for d in range(3)]
     cells = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     inside = cells[solid_occupancy(mesh, (cells + 0.5) * voxel_size)]
-    # Faces split until no edge exceeds a third of a cell: their corners and centres then reach the
-    # cells the surface crosses. Each point moves a hair inwards, so that a face lying on a cell
-    # boundary (the flat sides of a box) belongs to the cell on the solid's side, however it rounds.
-    vertices, faces = trimesh.remesh.subdivide_to_size(mesh.vertices, mesh.faces, max_edge=voxel_size / 3,
-                                                       max_iter=20)
-    fine = trimesh.Trimesh(vertices, faces, process=False)
-    nudge = 1e-3 * voxel_size
-    points = np.concatenate([fine.vertices - nudge * fine.vertex_normals,
-                             fine.triangles_center - nudge * fine.face_normals])
+    # The surface sampled at ~20 points per cell-sized patch, so that every cell it crosses gets
+    # some (a fixed seed: the same mesh, the same cells). Each point moves a hair inwards, so that a
+    # face lying on a cell boundary (the flat sides of a box) belongs to the cell on the solid's
+    # side, however it rounds.
+    count = int(np.ceil(SURFACE_SAMPLES_PER_CELL * mesh.area / voxel_size**2))
+    points, face_index = trimesh.sample.sample_surface(mesh, count, seed=0)
+    points = points - 1e-3 * voxel_size * mesh.face_normals[face_index]
     surface = np.floor(points / voxel_size).astype(np.int64)
     cells = np.concatenate([inside, surface]) + _KEY_OFFSET
     return np.unique((cells[:, 0] << 42) | (cells[:, 1] << 21) | cells[:, 2])
