@@ -72,7 +72,7 @@ def main() -> None:
         f"# Model card: {weights.name}",
         "",
         "RfD-Net (Nie et al., CVPR 2021) as built by rfdnet, trained on this project's synthetic benchmark: "
-        "procedural rooms of parametric furniture scanned by a virtual depth sensor. It has seen no real scan.",
+        "rooms of procedural and CAD (BlendSwap) furniture scanned by a virtual depth sensor. It has seen no real scan.",
         "",
         f"- File: `{weights.name}`, {weights.stat().st_size / 2**20:.1f} MiB, sha256 `{digest[:16]}…`, "
         "safetensors (no pickle), config and class mean sizes in its metadata.",

@@ -29,6 +29,7 @@ def main() -> None:
     parser.add_argument("--with-joint", required=True)
     parser.add_argument("--made-with", required=True, help="the commands, one per line")
     parser.add_argument("--picture", default=None)
+    parser.add_argument("--note", action="append", default=[], help="a line for the report's notes")
     parser.add_argument("--report", default="docs/results/shape.md")
     args = parser.parse_args()
     models = {"w/o joint": load(args.without_joint), "w/ joint": load(args.with_joint)}
@@ -91,6 +92,8 @@ def main() -> None:
                   "Left: ground-truth shapes placed by their boxes; right: the w/ joint model's meshes (score > 0.5) "
                   "placed by its predicted boxes (`benchmarks/shape_gallery.py`).", "",
                   f"![predicted and ground-truth meshes](../{rel})"]
+    if args.note:
+        lines += ["", "## Notes", ""] + [f"- {note}" for note in args.note]
     write_text(args.report, "\n".join(lines) + "\n")
     print(f"wrote {args.report}")
 
