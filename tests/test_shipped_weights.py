@@ -30,8 +30,8 @@ def test_the_shipped_model_finds_furniture_in_a_fresh_room(one_thread):
     assert objects, "no object found in a furnished room"
     boxes = np.array([o.box for o in objects])
     overlaps = iou_3d(boxes, scene.boxes.astype(np.float64))
-    # Most confident detections lie on real objects of their class.
-    hits = [overlaps[k].max() > 0.25 and scene.box_classes[overlaps[k].argmax()] == o.class_id
-            for k, o in enumerate(objects)]
-    assert np.mean(hits) >= 0.5, hits
+    same = (np.array([o.class_id for o in objects])[:, None] == scene.box_classes[None]) & (overlaps > 0.25)
+    # Most objects are found with their class, and the most confident detections are right.
+    assert same.any(axis=0).mean() >= 0.5, same.any(axis=0)
+    assert same[:5].any(axis=1).mean() >= 0.6, same[:5].any(axis=1)
     assert all(o.mesh is None or (o.mesh.is_watertight and len(o.mesh.faces) > 100) for o in objects)
