@@ -4,9 +4,9 @@
 
 The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
 occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
-occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the
-volumetric IoU of the two meshes (canonical frame, voxels of 1/128). bf16: the MISE extraction at
-128^3 under CPU autocast, its speed and its meshes' IoU against fp32.
+occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the IoU
+of the two occupancy grids the meshes are cut from (grid points with p > 0.5). bf16: the MISE
+extraction at 128^3 under CPU autocast, its speed and its grid's IoU against fp32.
 """
 
 from __future__ import annotations
@@ -21,13 +21,16 @@ import torch
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
-from rfdnet.eval.completion import mesh_iou
 from rfdnet.fileio import write_text
-from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh
+from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh, mise_grid
 from rfdnet.model.detector import decode_boxes, postprocess
 from rfdnet.weights import load_weights
 
-IOU_VOXEL = 1.0 / 128  # canonical frame: the unit box
+def grid_ious(a: torch.Tensor, b: torch.Tensor) -> list[float]:
+    """Per object, IoU of the occupied points (logit > 0, p > 0.5) of two (n, R+1, R+1, R+1) grids."""
+    a, b = a.flatten(1) > 0, b.flatten(1) > 0
+    inter, union = (a & b).sum(1).float(), (a | b).sum(1).float()
+    return [float(i / u) for i, u in zip(inter, union) if u > 0]
 
 
 def timed(fn):
@@ -66,12 +69,13 @@ def main() -> None:
         mise_s = dense_s = mise_q = dense_q = 0.0
         ious = []
         for k, (field, n) in enumerate(fields):
-            (mise, queries), seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, steps))
+            (_, queries), seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, steps))
             mise_s, mise_q = mise_s + seconds, mise_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
-            dense, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
+            _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
-            ious += [mesh_iou(a, b, IOU_VOXEL) for a, b in zip(mise, dense) if not (a.is_empty and b.is_empty)]
+            mise, _ = mise_grid(field, n, sc.mesh_resolution0, steps)
+            ious += grid_ious(mise, grid)
             if steps == 2:
                 reference[k] = mise
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
@@ -83,10 +87,10 @@ def main() -> None:
         _, seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, 2))
         fp32_s += seconds
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            (meshes, _), seconds = timed(lambda: extract_meshes(lambda p, o: field(p, o).float(), n,
-                                                                sc.mesh_resolution0, 2))
+            _, seconds = timed(lambda: extract_meshes(lambda p, o: field(p, o).float(), n, sc.mesh_resolution0, 2))
+            low, _ = mise_grid(lambda p, o: field(p, o).float(), n, sc.mesh_resolution0, 2)
         bf16_s += seconds
-        bf16_iou += [mesh_iou(a, b, IOU_VOXEL) for a, b in zip(meshes, reference[k]) if not (a.is_empty and b.is_empty)]
+        bf16_iou += grid_ious(low, reference[k])
 
     lines = [
         "# Mesh extraction: MISE against the dense grid",
@@ -97,8 +101,8 @@ def main() -> None:
         "",
         f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
         f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
-        f"{sc.decoder_blocks} CBN blocks, folded eval path). Seconds include marching cubes. IoU: MISE mesh "
-        "against dense mesh of the same object, canonical frame, voxels of 1/128.",
+        f"{sc.decoder_blocks} CBN blocks, folded eval path). Seconds include marching cubes. IoU: the occupied "
+        "points (p > 0.5) of the MISE grid against those of the dense grid, per object.",
         "",
         "| grid | MISE s / object | MISE queries / object | dense s / object | dense queries / object "
         "| fewer queries | IoU mean | IoU min |",
@@ -110,7 +114,7 @@ def main() -> None:
     lines += [
         "",
         f"bf16 (CPU autocast) MISE at 128³: {bf16_s / objects:.3f} s per object against {fp32_s / objects:.3f} s in "
-        f"fp32; mesh IoU against fp32 mean {np.mean(bf16_iou):.4f}, min {np.min(bf16_iou):.4f}.",
+        f"fp32; grid IoU against fp32 mean {np.mean(bf16_iou):.4f}, min {np.min(bf16_iou):.4f}.",
     ]
     write_text(args.report, "\n".join(lines) + "\n")
     print(f"wrote {args.report}")

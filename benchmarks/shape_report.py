@@ -5,6 +5,8 @@
 
 PREFIX_A / PREFIX_B are the --out-prefix of benchmarks/eval_model.py runs (PREFIX.voc07.json and
 PREFIX.area.json): the model after detection + completion ("w/o joint") and after the joint stage.
+Without PREFIX_A, `--without-joint-detection JSON` (the line benchmarks/eval_detection.py prints for
+the frozen detector the completion stage used) gives the w/o-joint detection row alone.
 """
 
 from __future__ import annotations
@@ -25,14 +27,17 @@ def load(prefix: str) -> dict[str, dict]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--without-joint", required=True)
+    parser.add_argument("--without-joint", default=None)
+    parser.add_argument("--without-joint-detection", default=None)
     parser.add_argument("--with-joint", required=True)
     parser.add_argument("--made-with", required=True, help="the commands, one per line")
     parser.add_argument("--picture", default=None)
     parser.add_argument("--note", action="append", default=[], help="a line for the report's notes")
     parser.add_argument("--report", default="docs/results/shape.md")
     args = parser.parse_args()
-    models = {"w/o joint": load(args.without_joint), "w/ joint": load(args.with_joint)}
+    models = {"w/ joint": load(args.with_joint)}
+    if args.without_joint:
+        models = {"w/o joint": load(args.without_joint)} | models
     first = models["w/ joint"]["voc07"]
     lines = [
         "# Semantic instance reconstruction on synthetic rooms (`configs/cpu-small*.yaml`)",
@@ -53,6 +58,11 @@ def main() -> None:
         "| model | AP | detection mAP@0.25 | detection mAP@0.5 | completion mAP@0.25 | completion mAP@0.5 |",
         "|---|---|---:|---:|---:|---:|",
     ]
+    if args.without_joint_detection:
+        det = json.loads(Path(args.without_joint_detection).read_text())
+        for mode in ("voc07", "area"):
+            lines.append(f"| w/o joint (its detector) | {mode} | {det[mode]['0.25']:.3f} | {det[mode]['0.5']:.3f} | "
+                         "not run | not run |")
     for name, modes in models.items():
         for mode, m in modes.items():
             lines.append(f"| {name} | {mode} | {m['detection']['mAP@0.25']:.3f} | {m['detection']['mAP@0.5']:.3f} | "
