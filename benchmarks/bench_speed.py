@@ -92,7 +92,9 @@ def main() -> None:
         f"One synthetic room (seed {ROOM_SEED}, {scene.num_objects} ground-truth objects), its 80K-point scan "
         "subsampled to each count and fed to the network at that count. Median of "
         f"{args.repeats} runs after a warm-up; objects = detections scoring above {DEFAULT_SCORE_THRESHOLD} "
-        "(each gets a mesh). Peak RSS is the whole process (Python, torch, weights, one prediction).",
+        "(each gets a mesh). Peak RSS is the whole process (Python, torch, weights, one prediction). "
+        "`predict` and `rfdnet infer` feed the config's num_points by default (20K for the shipped "
+        "model), so an 80K-point scan runs at the 20K rows unless max_points says otherwise.",
         "",
         "| points | mesh grid | detector s | meshes s | total s per scene | objects | peak RSS MB |",
         "|---:|---:|---:|---:|---:|---:|---:|",
