@@ -101,7 +101,8 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from rfdnet.train.trainer import train
 
     result = train(load_config(args.config), args.stage, Path(args.data), Path(args.out), resume=args.resume,
-                   force=args.force, device=args.device, init=args.init)
+                   force=args.force, device=args.device, init=args.init,
+                   init_detector=args.init_detector)
     if result.is_main:
         best = "none" if result.best_map is None else f"{result.best_map:.4f}"
         print(f"trained {result.epoch} epochs ({result.global_step} steps) into {args.out}; best val mAP@0.5 {best}")
@@ -208,6 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", default=None,
                    help="what a shape stage starts from: a detection run's best.pt for completion, "
                         "a completion run's last.pt for joint, or a weights file (.safetensors)")
+    p.add_argument("--init-detector", default=None,
+                   help="with --init of a shape stage: take the detector from this checkpoint or weights "
+                        "file instead, e.g. a detector trained further on its own")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("infer", help="detect and reconstruct the objects of a scan (PLY, OBJ, OFF, NPY, NPZ, XYZ, PCD)")

@@ -88,6 +88,11 @@ def test_folded_decoder_equals_eval_forward():
         reference = decoder(points, torch.zeros(3, 8), code)
         folded = decoder.query(points.reshape(-1, 3), torch.arange(3).repeat_interleave(50), decoder.fold(code))
     torch.testing.assert_close(folded.reshape(3, 50), reference, atol=1e-5, rtol=1e-5)
+    z = torch.randn(3, 8)  # a sampled latent folds into the same constants
+    with torch.no_grad():
+        reference = decoder(points, z, code)
+        folded = decoder.query(points.reshape(-1, 3), torch.arange(3).repeat_interleave(50), decoder.fold(code, z))
+    torch.testing.assert_close(folded.reshape(3, 50), reference, atol=1e-5, rtol=1e-5)
 
 
 def test_shape_encoder_pipeline_shapes_and_masking():

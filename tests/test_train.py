@@ -155,6 +155,10 @@ def test_bad_inputs_are_input_errors(data_root, tmp_path, monkeypatch):
             train(tiny_config(), stage, data_root, tmp_path / "run")
         with pytest.raises(InputError, match="no such checkpoint"):
             train(tiny_config(), stage, data_root, tmp_path / "run", init=tmp_path / "none.pt")
+    det = tmp_path / "det.pt"
+    det.write_bytes(b"")
+    with pytest.raises(InputError, match="pass --init too"):
+        train(tiny_config(), "detection", data_root, tmp_path / "run", init_detector=det)
     with pytest.raises(InputError, match="unknown stage"):
         Stage.parse("pretrain")
     if not torch.cuda.is_available():
@@ -282,3 +286,23 @@ def test_metrics_log_truncates_and_plots(tmp_path):
     assert all(json.loads(line) for line in path.read_text().splitlines())
     plot_curves(records, tmp_path / "curves.png")
     assert (tmp_path / "curves.png").stat().st_size > 10_000
+
+
+def test_init_detector_replaces_only_the_detector_weights():
+    from rfdnet.train.trainer import _replace_detector
+
+    shape_run = {"model": {"detector.w": torch.zeros(2), "decoder.w": torch.ones(3)}, "mean_sizes": torch.zeros(8, 3)}
+    detection_run = {"model": {"w": torch.full((2,), 5.0)}, "mean_sizes": torch.ones(8, 3)}
+    merged = _replace_detector(shape_run, detection_run, "det.pt")
+    assert set(merged["model"]) == {"detector.w", "decoder.w"}
+    assert torch.equal(merged["model"]["detector.w"], torch.full((2,), 5.0))
+    assert torch.equal(merged["model"]["decoder.w"], torch.ones(3))
+    assert torch.equal(merged["mean_sizes"], torch.ones(8, 3))  # the size clusters travel with the detector
+    # A whole RfD-Net as the detector source gives its detector part.
+    other_shape_run = {"model": {"detector.w": torch.full((2,), 7.0), "decoder.w": torch.zeros(3)},
+                       "mean_sizes": torch.ones(8, 3)}
+    assert torch.equal(_replace_detector(shape_run, other_shape_run, "x")["model"]["detector.w"], torch.full((2,), 7.0))
+    with pytest.raises(InputError, match="needs an --init with a shape branch"):
+        _replace_detector(detection_run, detection_run, "det.pt")
+    with pytest.raises(InputError, match="holds no detector weights"):
+        _replace_detector(shape_run, {"model": {"decoder.w": torch.ones(3)}, "mean_sizes": None}, "shape.pt")

@@ -174,17 +174,31 @@ class OccupancyDecoder(nn.Module):
 
     @torch.no_grad()
     def fold(self, code: Tensor, z: Tensor | None = None) -> dict[str, Tensor]:
-        """Per-object constants of the eval-mode decoder: z's contribution and every CBN's affine map.
+        """Per-object constants of the eval-mode decoder, for `query`.
 
-        code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·) tensors.
+        In eval mode every CBN is a per-object affine map, so for each object: the second CBN of a
+        block merges into the block's first linear layer (its weight scaled column-wise), and the
+        biases that the residual stream accumulates (fc_p, z's contribution, each fc1) move into
+        the shifts of the CBNs that read the stream. The stream then carries no bias, and a block
+        costs two matrix products and three element-wise passes.
+
+        code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
+        tensors: s{i}, t{i} (B, F) the first CBN of block i; w{i} (B, F, F), b{i} (B, F) its
+        folded first linear layer (x @ w + b); s_out, t_out (B, F) the last CBN.
         """
         if z is None:
             z = code.new_zeros(code.shape[0], self.latent_dim)
-        folded = {"offset": self.fc_p.bias + self.fc_z(z)}
+        stream_bias = self.fc_p.bias + self.fc_z(z)
+        folded = {}
         for i, block in enumerate(self.blocks):
-            folded[f"s{i}_0"], folded[f"t{i}_0"] = block.cbn0.fold(code)
-            folded[f"s{i}_1"], folded[f"t{i}_1"] = block.cbn1.fold(code)
-        folded["s_out"], folded["t_out"] = self.cbn_out.fold(code)
+            s0, t0 = block.cbn0.fold(code)
+            s1, t1 = block.cbn1.fold(code)
+            folded[f"s{i}"], folded[f"t{i}"] = s0, t0 + s0 * stream_bias
+            folded[f"w{i}"] = block.fc0.weight.t().unsqueeze(0) * s1.unsqueeze(1)
+            folded[f"b{i}"] = block.fc0.bias * s1 + t1
+            stream_bias = stream_bias + block.fc1.bias
+        s_out, t_out = self.cbn_out.fold(code)
+        folded["s_out"], folded["t_out"] = s_out, t_out + s_out * stream_bias
         return folded
 
     @torch.no_grad()
@@ -192,7 +206,7 @@ class OccupancyDecoder(nn.Module):
         """Eval-mode logits of a flat batch of queries from many objects (mesh extraction).
 
         points: (Q, 3) canonical, objects: (Q,) int64 row into `folded` -> (Q,); equals forward()
-        in eval mode. Runs of equal `objects` share one broadcast scale and shift per CBN.
+        in eval mode. Runs of equal `objects` share one object's constants.
         """
         out = points.new_empty(len(points))
         ids, counts = torch.unique_consecutive(objects, return_counts=True)
@@ -209,11 +223,11 @@ class OccupancyDecoder(nn.Module):
 
     def _query_one(self, points: Tensor, c: dict[str, Tensor]) -> Tensor:
         """The folded decoder for the queries of one object. points: (T, 3) -> (T,)."""
-        net = torch.addmm(c["offset"], points, self.fc_p.weight.t())
+        net = points @ self.fc_p.weight.t()  # the residual stream, its biases folded into the shifts
         for i, block in enumerate(self.blocks):
-            h = torch.addcmul(c[f"t{i}_0"], net, c[f"s{i}_0"]).relu_()
-            h = torch.addcmul(c[f"t{i}_1"], block.fc0(h), c[f"s{i}_1"]).relu_()
-            net = torch.addmm(net, h, block.fc1.weight.t()).add_(block.fc1.bias)
+            h = torch.addcmul(c[f"t{i}"], net, c[f"s{i}"]).relu_()
+            h = torch.addmm(c[f"b{i}"], h, c[f"w{i}"]).relu_()
+            net.addmm_(h, block.fc1.weight.t())
         net = torch.addcmul(c["t_out"], net, c["s_out"]).relu_()
         return self.fc_out(net).squeeze(-1)
 

@@ -104,6 +104,21 @@ def _load_init(path: Path) -> dict:
     return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu()}
 
 
+def _replace_detector(initial: dict, detector: dict, path: Path) -> dict:
+    """`initial`'s weights with the detector (and its size clusters) of another checkpoint."""
+    state = initial["model"]
+    if not any(k.startswith("detector.") for k in state):
+        raise InputError("--init-detector needs an --init with a shape branch (a shape-stage run or weights file)")
+    source = detector["model"]
+    if any(k.startswith("detector.") for k in source):
+        source = {k[len("detector."):]: v for k, v in source.items() if k.startswith("detector.")}
+    elif any(k.startswith(("group_align.", "decoder.")) for k in source):
+        raise InputError(f"{path}: holds no detector weights")
+    merged = {k: v for k, v in state.items() if not k.startswith("detector.")}
+    merged.update({f"detector.{k}": v for k, v in source.items()})
+    return {"model": merged, "mean_sizes": detector["mean_sizes"]}
+
+
 def trainable_parameters(model: nn.Module, stage: Stage) -> list[nn.Parameter]:
     """The parameters `stage` updates: completion trains the shape branch on a frozen detector."""
     if stage is Stage.COMPLETION:
@@ -149,6 +164,7 @@ def train(
     force: bool = False,
     device: str | None = None,
     init: str | os.PathLike | None = None,
+    init_detector: str | os.PathLike | None = None,
 ) -> TrainResult:
     """Train `stage` on the train split of `data_root`, validating on its val split, into `run_dir`.
 
@@ -157,12 +173,16 @@ def train(
     Under torchrun (RANK / WORLD_SIZE / LOCAL_RANK set) this joins the process group and trains
     with DistributedDataParallel; `config.train.batch_size` is the global batch. `init`: the
     checkpoint a shape stage starts from (a detection run's for completion; required unless resuming).
+    `init_detector`: with `init`, the detector's weights (and size clusters) come from this checkpoint.
     """
     stage = Stage.parse(stage)
     if stage.has_shapes and init is None and not resume:
         raise InputError(f"stage {stage.value} starts from trained weights: pass --init RUN/best.pt")
-    if init is not None and not Path(init).is_file():
-        raise InputError(f"{init}: no such checkpoint")
+    for path in (init, init_detector):
+        if path is not None and not Path(path).is_file():
+            raise InputError(f"{path}: no such checkpoint")
+    if init_detector is not None and (init is None or not stage.has_shapes):
+        raise InputError("--init-detector replaces the detector of a shape stage's --init: pass --init too")
     if resume and force:
         raise InputError("resume and force exclude each other: resume continues a run, force starts over")
     ctx = dist_utils.context_from_env()
@@ -177,7 +197,8 @@ def train(
                 (run_dir / name).unlink(missing_ok=True)
         dist_utils.barrier(ctx)
         return _fit(config, stage, data_root, run_dir, ctx, torch_device, resume=resume,
-                    init=None if init is None else Path(init))
+                    init=None if init is None else Path(init),
+                    init_detector=None if init_detector is None else Path(init_detector))
     finally:
         if owns_group:
             dist_utils.destroy_process_group()
@@ -212,7 +233,8 @@ def seed_everything(seed: int) -> None:
 
 
 def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx: DistContext,
-         device: torch.device, *, resume: bool, init: Path | None = None) -> TrainResult:
+         device: torch.device, *, resume: bool, init: Path | None = None,
+         init_detector: Path | None = None) -> TrainResult:
     tc = config.train
     seed_everything(tc.seed)
     loader_generator = torch.Generator().manual_seed(tc.seed)
@@ -225,6 +247,8 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         initial = None
     elif init is not None:
         initial = _load_init(init)
+        if init_detector is not None:
+            initial = _replace_detector(initial, _load_init(init_detector), init_detector)
         mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it
     else:
         initial = None
