@@ -120,8 +120,10 @@ def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> tupl
     """
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
     with torch.no_grad():
-        detections = postprocess(network.detector(points), nms_iou=network.config.detector.nms_iou, per_class=True)[0]
-    meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR, upsampling_steps=steps)[0]
+        outputs = network.detector(points)
+    detections = postprocess(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)[0]
+    meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR, upsampling_steps=steps,
+                                 detector_outputs=outputs)[0]
     return detections, meshed
 
 

@@ -129,17 +129,19 @@ class RfDNet(nn.Module):
 
     @torch.no_grad()
     def reconstruct(self, points: Tensor, per_class: bool = False, score_threshold: float = 0.0,
-                    upsampling_steps: int | None = None) -> list[dict]:
+                    upsampling_steps: int | None = None, detector_outputs: dict[str, Tensor] | None = None
+                    ) -> list[dict]:
         """Test-time RfD-Net: 3D NMS, shape codes with z = 0, MISE meshes placed by the boxes.
 
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
         "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame] (M,)}; rows that share a
         proposal (per_class) share its mesh. upsampling_steps: MISE refinements of the 32^3 grid
-        (default from the config: 2 -> 128^3).
+        (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
+        when the caller already has them.
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
-        out = self.detector(points)
+        out = self.detector(points) if detector_outputs is None else detector_outputs
         detections = postprocess(out, nms_iou=self.config.detector.nms_iou, per_class=per_class,
                                  score_threshold=score_threshold)
         all_boxes = decode_boxes(out)
