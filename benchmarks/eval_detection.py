@@ -18,6 +18,7 @@ from pathlib import Path
 import torch
 
 from rfdnet.classes import CLASS_NAMES
+from rfdnet.fileio import write_text
 from rfdnet.config import RfDNetConfig, config_from_dict
 from rfdnet.api import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
@@ -105,8 +106,7 @@ def main() -> None:
         "![learning curves](../images/detection_curves.png)",
         "",
     ]
-    Path(args.report).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.report).write_text("\n".join(lines))
+    write_text(args.report, "\n".join(lines))
     print(json.dumps({m: {t: round(r[t]["mAP"], 4) for t in r} for m, r in results.items()}))
     print(f"wrote {args.report}")
 
