@@ -161,6 +161,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 def _cmd_export_weights(args: argparse.Namespace) -> None:
     from rfdnet.weights import export_checkpoint
 
+    if Path(args.out).exists() and not args.force:
+        raise InputError(f"{args.out}: exists; pass --force to replace it")
     stages = export_checkpoint(args.checkpoint, args.out)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
@@ -240,6 +242,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-weights", help="turn a training checkpoint into a weights file (.safetensors)")
     p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`")
     p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
+    p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 
     p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")

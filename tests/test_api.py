@@ -133,6 +133,12 @@ def test_export_weights_command(tmp_path, capsys):
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "w.safetensors")]) == 0
     assert "stages: detection, joint" in capsys.readouterr().out
     assert torch.equal(load_weights(tmp_path / "w.safetensors").detector.head.out.bias, model.detector.head.out.bias)
+    before = (tmp_path / "w.safetensors").read_bytes()
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "w.safetensors")]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert (tmp_path / "w.safetensors").read_bytes() == before
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "w.safetensors"), "--force"]) == 0
+    capsys.readouterr()
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
     err = capsys.readouterr().err
