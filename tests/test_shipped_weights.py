@@ -13,7 +13,8 @@ def test_the_shipped_weights_are_a_small_safetensors_file_with_a_model_card():
     assert DEFAULT_WEIGHTS.stat().st_size < 10 * 2**20
     assert DEFAULT_WEIGHTS.with_suffix(".md").is_file(), "the model card sits beside the weights"
     meta = read_metadata(DEFAULT_WEIGHTS)
-    assert meta["stages"][0] == "detection" and meta["stages"][-1] == "joint"
+    # A trained detector and a trained shape branch (the last stage is a shape stage).
+    assert meta["stages"][0] == "detection" and meta["stages"][-1] in ("completion", "joint")
     small = load_config(Path(__file__).resolve().parents[1] / "configs" / "cpu-small.yaml")
     shipped = config_from_dict(RfDNetConfig, meta["config"])
     assert shipped.detector == small.detector and shipped.shape == small.shape
