@@ -1,12 +1,11 @@
-"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid, and a bf16 check.
+"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid.
 
     python benchmarks/bench_mesh.py --weights W --data DIR [--scenes 2] [--report docs/results/mesh.md]
 
 The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
 occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
 occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the IoU
-of the two occupancy grids the meshes are cut from (grid points with p > 0.5). bf16: the MISE
-extraction at 128^3 under CPU autocast, its speed and its grid's IoU against fp32.
+of the two occupancy grids the meshes are cut from (grid points with p > 0.5).
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ import torch
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.fileio import write_text
-from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh, mise_grid
+from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
 from rfdnet.model.detector import decode_boxes, postprocess
 from rfdnet.weights import load_weights
 
@@ -63,34 +62,22 @@ def main() -> None:
     if not objects:
         raise SystemExit("no detections above the score threshold in these scenes")
 
-    rows, reference = [], {}
+    rows = []
     for steps in range(3):
         resolution = sc.mesh_resolution0 * 2**steps
         mise_s = dense_s = mise_q = dense_q = 0.0
         ious = []
-        for k, (field, n) in enumerate(fields):
-            (_, queries), seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, steps))
-            mise_s, mise_q = mise_s + seconds, mise_q + queries
+        for field, n in fields:
+            (mise, queries), seconds = timed(lambda: mise_grid(field, n, sc.mesh_resolution0, steps))
+            _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in mise.numpy()])  # as extract_meshes does
+            mise_s, mise_q = mise_s + seconds + mc_seconds, mise_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
             _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
-            mise, _ = mise_grid(field, n, sc.mesh_resolution0, steps)
             ious += grid_ious(mise, grid)
-            if steps == 2:
-                reference[k] = mise
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
                      float(np.mean(ious)) if ious else float("nan"), float(np.min(ious)) if ious else float("nan")))
         print(rows[-1], flush=True)
-
-    bf16_s, fp32_s, bf16_iou = 0.0, 0.0, []
-    for k, (field, n) in enumerate(fields):
-        _, seconds = timed(lambda: extract_meshes(field, n, sc.mesh_resolution0, 2))
-        fp32_s += seconds
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            _, seconds = timed(lambda: extract_meshes(lambda p, o: field(p, o).float(), n, sc.mesh_resolution0, 2))
-            low, _ = mise_grid(lambda p, o: field(p, o).float(), n, sc.mesh_resolution0, 2)
-        bf16_s += seconds
-        bf16_iou += grid_ious(low, reference[k])
 
     lines = [
         "# Mesh extraction: MISE against the dense grid",
@@ -111,11 +98,6 @@ def main() -> None:
     for resolution, ms, mq, ds, dq, iou, iou_min in rows:
         lines.append(f"| {resolution}³ | {ms:.3f} | {mq:,.0f} | {ds:.3f} | {dq:,.0f} | {dq / mq:.1f}× | {iou:.4f} | "
                      f"{iou_min:.4f} |")
-    lines += [
-        "",
-        f"bf16 (CPU autocast) MISE at 128³: {bf16_s / objects:.3f} s per object against {fp32_s / objects:.3f} s in "
-        f"fp32; grid IoU against fp32 mean {np.mean(bf16_iou):.4f}, min {np.min(bf16_iou):.4f}.",
-    ]
     write_text(args.report, "\n".join(lines) + "\n")
     print(f"wrote {args.report}")
 

@@ -18,11 +18,11 @@ from pathlib import Path
 import torch
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.fileio import write_text
 from rfdnet.config import RfDNetConfig, config_from_dict
 from rfdnet.api import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.eval.detection import evaluate_detections
+from rfdnet.fileio import write_text
 from rfdnet.model.detector import VoteNetDetector, postprocess
 from rfdnet.train.checkpoint import load_checkpoint
 from rfdnet.train.metrics_log import read_records

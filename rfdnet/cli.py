@@ -159,10 +159,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 
 
 def _cmd_export_weights(args: argparse.Namespace) -> None:
+    from rfdnet.fileio import check_output_file
     from rfdnet.weights import export_checkpoint
 
-    if Path(args.out).exists() and not args.force:
-        raise InputError(f"{args.out}: exists; pass --force to replace it")
+    check_output_file(args.out, args.force)
     stages = export_checkpoint(args.checkpoint, args.out)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -35,7 +34,7 @@ from rfdnet.eval.completion import evaluate_completion
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.eval.reconstruction import occupancy_iou, reconstruction_metrics
 from rfdnet.eval.voxelize import solid_occupancy
-from rfdnet.fileio import write_text
+from rfdnet.fileio import check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.detector import postprocess
@@ -67,10 +66,8 @@ def evaluate_model(
     start = time.perf_counter()
     if ap_mode not in AP_MODES:
         raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
-    if out is not None and Path(out).is_dir():
-        raise InputError(f"{out}: is a folder; name a .json file")
-    if out is not None and Path(out).exists() and not force:
-        raise InputError(f"{out}: exists; pass --force to overwrite")
+    if out is not None:
+        check_output_file(out, force)
     network = load_model(weights, device).network
     steps = upsampling_steps(network.config, resolution)
     split_predictions = predict_split(network, data_root, split, steps, max_scenes)

@@ -17,6 +17,16 @@ import numpy as np
 from rfdnet.errors import InputError
 
 
+def check_output_file(path: str | os.PathLike, force: bool) -> None:
+    """Refuse (InputError), before any work, an output file that is a folder, or that exists
+    unless `force`."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; name a file")
+    if path.exists() and not force:
+        raise InputError(f"{path}: exists; pass --force to overwrite")
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success it is renamed onto `path`, else removed.

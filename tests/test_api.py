@@ -139,6 +139,8 @@ def test_export_weights_command(tmp_path, capsys):
     assert (tmp_path / "w.safetensors").read_bytes() == before
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "w.safetensors"), "--force"]) == 0
     capsys.readouterr()
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path), "--force"]) == 2
+    assert "is a folder" in capsys.readouterr().err
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
     err = capsys.readouterr().err

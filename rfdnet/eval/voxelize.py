@@ -21,8 +21,8 @@ def solid_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     return inside
 
 
-_KEY_OFFSET = 1 << 20
-SURFACE_SAMPLES_PER_CELL = 20  # cell indices within +-2^20 voxels of the origin pack into one int64
+_KEY_OFFSET = 1 << 20  # cell indices within +-2^20 voxels of the origin pack into one int64
+SURFACE_SAMPLES_PER_CELL = 20
 
 
 def solid_voxels(mesh: trimesh.Trimesh, voxel_size: float) -> np.ndarray:

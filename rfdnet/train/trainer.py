@@ -84,7 +84,7 @@ def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None
     """Start a shape stage from a detection run (detector weights) or a shape-stage run (all)."""
     state = checkpoint["model"]
     try:
-        if isinstance(model, RfDNet) and not any(k.startswith("detector.") for k in state):
+        if isinstance(model, RfDNet) and _holds_detector_only(state):
             model.detector.load_state_dict(state)
         else:
             model.load_state_dict(state)
@@ -104,13 +104,18 @@ def _load_init(path: Path) -> dict:
     return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu()}
 
 
+def _holds_detector_only(state: dict) -> bool:
+    """A detection run's state dict (VoteNetDetector keys), not a whole RfD-Net's ("detector.*", ...)."""
+    return not any(k.startswith("detector.") for k in state)
+
+
 def _replace_detector(initial: dict, detector: dict, path: Path) -> dict:
     """`initial`'s weights with the detector (and its size clusters) of another checkpoint."""
     state = initial["model"]
-    if not any(k.startswith("detector.") for k in state):
+    if _holds_detector_only(state):
         raise InputError("--init-detector needs an --init with a shape branch (a shape-stage run or weights file)")
     source = detector["model"]
-    if any(k.startswith("detector.") for k in source):
+    if not _holds_detector_only(source):
         source = {k[len("detector."):]: v for k, v in source.items() if k.startswith("detector.")}
     elif any(k.startswith(("group_align.", "decoder.")) for k in source):
         raise InputError(f"{path}: holds no detector weights")
