@@ -5,7 +5,9 @@
 The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
 occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
 occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the IoU
-of the two occupancy grids the meshes are cut from (grid points with p > 0.5).
+of the two occupancy grids the meshes are cut from (grid points with p > 0.5). Then the decoder in
+bfloat16 (`rfdnet.model.precision`) against float32, both by MISE: seconds, the grid IoU, and how
+far apart the two meshes are.
 """
 
 from __future__ import annotations
@@ -17,19 +19,32 @@ import time
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
+from rfdnet.data.shape_sampling import QUERY_BOUND
 from rfdnet.fileio import write_text
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
 from rfdnet.model.detector import decode_boxes, postprocess
 from rfdnet.weights import load_weights
+
+SURFACE_SAMPLES = 20_000
 
 def grid_ious(a: torch.Tensor, b: torch.Tensor) -> list[float]:
     """Per object, IoU of the occupied points (logit > 0, p > 0.5) of two (n, R+1, R+1, R+1) grids."""
     a, b = a.flatten(1) > 0, b.flatten(1) > 0
     inter, union = (a & b).sum(1).float(), (a | b).sum(1).float()
     return [float(i / u) for i, u in zip(inter, union) if u > 0]
+
+
+def surface_gap(a, b, seed: int = 0) -> float:
+    """Mean symmetric distance between samples of two canonical meshes' surfaces (Chamfer-L1 / 2),
+    box units. Of a mesh against itself with another seed, it is the sampling's own noise."""
+    if a.is_empty or b.is_empty:
+        return float("nan")
+    pa, pb = a.sample(SURFACE_SAMPLES, seed=seed), b.sample(SURFACE_SAMPLES, seed=seed + 1)
+    return 0.5 * float(cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean())
 
 
 def timed(fn):
@@ -48,7 +63,7 @@ def main() -> None:
     network = load_weights(args.weights).eval()
     sc = network.config.shape
 
-    fields = []  # (field fn, number of objects)
+    fields, low_fields = [], []  # (field fn, number of objects), float32 and bfloat16 decoder
     for index, scene_id in enumerate(read_split(args.data, "test")[:args.scenes]):
         points = prepare_points(load_scene(scene_path(args.data, scene_id)).points, network.config, seed=index)
         with torch.no_grad():
@@ -56,13 +71,15 @@ def main() -> None:
         proposals = postprocess(out, nms_iou=network.config.detector.nms_iou, per_class=False,
                                 score_threshold=DEFAULT_SCORE_THRESHOLD)[0]["proposals"]
         if len(proposals):
-            _, field = network.occupancy_fields(points, decode_boxes(out), out["proposal_features"], proposals)
-            fields.append((field, len(proposals)))
+            for dtype, group in ((torch.float32, fields), (torch.bfloat16, low_fields)):
+                _, field = network.occupancy_fields(points, decode_boxes(out), out["proposal_features"], proposals,
+                                                    dtype)
+                group.append((field, len(proposals)))
     objects = sum(n for _, n in fields)
     if not objects:
         raise SystemExit("no detections above the score threshold in these scenes")
 
-    rows = []
+    rows, low_rows = [], []
     for steps in range(3):
         resolution = sc.mesh_resolution0 * 2**steps
         mise_s = dense_s = mise_q = dense_q = 0.0
@@ -78,6 +95,25 @@ def main() -> None:
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
                      float(np.mean(ious)) if ious else float("nan"), float(np.min(ious)) if ious else float("nan")))
         print(rows[-1], flush=True)
+
+        exact_s = low_s = 0.0
+        low_ious, gaps, floors = [], [], []
+        for (field, n), (low_field, _) in zip(fields, low_fields):
+            def extract(fn):
+                grid, _ = mise_grid(fn, n, sc.mesh_resolution0, steps)
+                return grid, [grid_to_mesh(v) for v in grid.numpy()]
+            (exact, exact_meshes), seconds = timed(lambda: extract(field))
+            exact_s += seconds
+            (low, low_meshes), seconds = timed(lambda: extract(low_field))
+            low_s += seconds
+            low_ious += grid_ious(low, exact)
+            gaps += [surface_gap(a, b) for a, b in zip(low_meshes, exact_meshes)]
+            floors += [surface_gap(b, b) for b in exact_meshes]
+        cell = 2 * QUERY_BOUND / resolution
+        low_rows.append((resolution, exact_s / objects, low_s / objects, float(np.mean(low_ious)),
+                         float(np.min(low_ious)), float(np.nanmean(gaps)) / cell, float(np.nanmax(gaps)) / cell,
+                         float(np.nanmean(floors)) / cell))
+        print(low_rows[-1], flush=True)
 
     lines = [
         "# Mesh extraction: MISE against the dense grid",
@@ -98,6 +134,22 @@ def main() -> None:
     for resolution, ms, mq, ds, dq, iou, iou_min in rows:
         lines.append(f"| {resolution}³ | {ms:.3f} | {mq:,.0f} | {ds:.3f} | {dq:,.0f} | {dq / mq:.1f}× | {iou:.4f} | "
                      f"{iou_min:.4f} |")
+    lines += [
+        "",
+        "## bfloat16 decoder against float32",
+        "",
+        "Both by MISE, marching cubes included. Grid IoU as above, of the bfloat16 grid against the float32 "
+        "one. Surface gap: the mean distance between the two meshes' surfaces (half the symmetric "
+        f"Chamfer-L1 of {SURFACE_SAMPLES:,} samples each), in grid cells of that resolution, per object; "
+        "sampling floor: the same measure of each float32 mesh against itself, sampled anew.",
+        "",
+        "| grid | float32 s / object | bfloat16 s / object | speed-up | IoU mean | IoU min | gap mean, cells "
+        "| gap max, cells | sampling floor, cells |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for resolution, fs, bs, iou, iou_min, gap, gap_max, floor in low_rows:
+        lines.append(f"| {resolution}³ | {fs:.3f} | {bs:.3f} | {fs / bs:.2f}× | {iou:.4f} | {iou_min:.4f} | "
+                     f"{gap:.3f} | {gap_max:.3f} | {floor:.3f} |")
     write_text(args.report, "\n".join(lines) + "\n")
     print(f"wrote {args.report}")
 

@@ -1,4 +1,4 @@
-"""Timings of the fast CPU point ops against their plain-torch references at VoteNet sizes.
+"""Timings of the fast CPU ops against their plain-torch references at VoteNet and decoder sizes.
 
 Usage: .venv/bin/python benchmarks/bench_ops.py   -> docs/results/ops.md (and the table on stdout).
 One scene (batch 1) of 80K points sampled on the surfaces of a furnished 6 x 5 x 2.8 m room.
@@ -27,6 +27,8 @@ from rfdnet.ops import (
     group_points,
     group_points_reference,
     interpolation_weights,
+    linear_relu,
+    linear_relu_reference,
     three_interpolate,
     three_interpolate_reference,
     three_nn,
@@ -141,14 +143,22 @@ def main() -> None:
     rows.append(("gather_points 3 ch, 2048 from 80000", "torch gather",
                  median_ms(lambda: gather_points(xyz, idx), 5),
                  median_ms(lambda: gather_points_reference(xyz, idx), 5), agreement(same)))
+    # The occupancy decoder's fused layer at mesh-extraction sizes: one chunk of queries, width 128.
+    generator = torch.Generator().manual_seed(0)
+    for dtype, name in ((torch.float32, "float32"), (torch.bfloat16, "bfloat16")):
+        x, weight, bias = (torch.randn(*shape, generator=generator).to(dtype) for shape in ((8192, 128), (128, 128), (128,)))
+        diff = (linear_relu(x, weight, bias).float() - linear_relu_reference(x, weight, bias).float()).abs().max()
+        rows.append((f"linear_relu {name} (8192, 128) x (128, 128)", "oneDNN fused bias + ReLU",
+                     median_ms(lambda: linear_relu(x, weight, bias), 20),
+                     median_ms(lambda: linear_relu_reference(x, weight, bias), 20), f"max diff {diff:.1e}"))
 
     text = "\n".join(
         [
             "# Point ops: fast CPU paths against plain-torch references",
             "",
             f"Command: `{COMMAND}` (CPU, {platform.machine()}, torch {torch.__version__} with "
-            f"{torch.get_num_threads()} thread, like the single-threaded fast paths; median of 3-5 runs after a",
-            "warm-up; the 2-core machine was shared with other jobs, so expect noise of tens of per cent).",
+            f"{torch.get_num_threads()} thread, like the single-threaded fast paths; median of 3-20 runs after a",
+            "warm-up; run on a quiet machine).",
             "",
             "Data: one scene of 80K points sampled on the floor, walls and 12 box-shaped pieces of furniture of a",
             "6 x 5 x 2.8 m room; the 2048/1024/512/256 levels are FPS samples of the level above, as in the",

@@ -1,12 +1,14 @@
 """Seconds and peak memory of `model.predict` per scene at 20K / 40K / 80K points and 32 / 64 / 128^3.
 
-    python benchmarks/bench_speed.py [--weights W] [--repeats 3] [--report docs/results/speed.md]
+    python benchmarks/bench_speed.py [--weights W] [--repeats 3] [--precisions fp32,auto] [--report docs/results/speed.md]
 
 One synthetic room (a seed no training run used, scanned at 80K points) is subsampled to each
 point count and fed to the network as it is (`max_points` = that count, not the config's
 num_points). Each setting runs in its own process, so that its peak RSS is its own: weights,
 network, meshes, everything of one prediction. Detector time is the detector's forward pass;
-mesh time is the rest of `predict` (3D NMS, shape codes, MISE, marching cubes, placement).
+mesh time is the rest of `predict` (3D NMS, shape codes, MISE, marching cubes, placement). Each
+decoder precision of --precisions is measured (`auto`, the default of `predict`, is bf16 on CPUs
+with AMX and fp32 elsewhere).
 Run it on a quiet machine: other jobs inflate the times.
 """
 
@@ -29,6 +31,7 @@ from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model, prepare_points
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.fileio import write_text
+from rfdnet.model.precision import PRECISIONS
 from rfdnet.weights import DEFAULT_WEIGHTS
 
 ROOM_SEED = 7_000_001  # not a training seed
@@ -36,9 +39,9 @@ POINT_COUNTS = (20_000, 40_000, 80_000)
 RESOLUTIONS = (32, 64, 128)
 
 
-def measure(points_file: str, weights: str, count: int, resolution: int, repeats: int) -> dict:
+def measure(points_file: str, weights: str, count: int, resolution: int, precision: str, repeats: int) -> dict:
     """One setting, in this process: median seconds of detector and predict, objects, peak RSS."""
-    model = load_model(weights)
+    model = load_model(weights, precision=precision)
     points = np.load(points_file)[:count]
     batch = prepare_points(points, model.config, max_points=count)
     with torch.no_grad():
@@ -49,7 +52,8 @@ def measure(points_file: str, weights: str, count: int, resolution: int, repeats
         objects[:] = model.predict(points, resolution=resolution, max_points=count)
 
     total = median_seconds(predict, repeats)
-    return {"points": count, "resolution": resolution, "detector_s": detector, "total_s": total,
+    return {"points": count, "resolution": resolution, "precision": model.precision, "requested": precision,
+            "detector_s": detector, "total_s": total,
             "mesh_s": max(total - detector, 0.0), "objects": len(objects),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
@@ -58,12 +62,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--precisions", default="fp32,auto", help="comma-separated decoder precisions")
     parser.add_argument("--report", default="docs/results/speed.md")
-    parser.add_argument("--one", nargs=3, metavar=("POINTS_FILE", "COUNT", "RESOLUTION"), help=argparse.SUPPRESS)
+    parser.add_argument("--one", nargs=4, metavar=("POINTS_FILE", "COUNT", "RESOLUTION", "PRECISION"),
+                        help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
-        print(json.dumps(measure(args.one[0], args.weights, int(args.one[1]), int(args.one[2]), args.repeats)))
+        print(json.dumps(measure(args.one[0], args.weights, int(args.one[1]), int(args.one[2]), args.one[3],
+                                 args.repeats)))
         return
+    precisions = args.precisions.split(",")
+    if not set(precisions) <= set(PRECISIONS):
+        parser.error(f"--precisions: each of {', '.join(PRECISIONS)}")
 
     scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=ROOM_SEED, num_points=max(POINT_COUNTS)),
                                  ProceduralSource())
@@ -72,20 +82,22 @@ def main() -> None:
         points_file = os.path.join(tmp, "points.npy")
         # A random order, so that every prefix is a uniform subsample of the scan.
         np.save(points_file, np.random.default_rng(0).permutation(scene.points))
-        for count in POINT_COUNTS:
-            for resolution in RESOLUTIONS:
-                result = subprocess.run(
-                    [sys.executable, __file__, "--weights", args.weights, "--repeats", str(args.repeats),
-                     "--one", points_file, str(count), str(resolution)],
-                    check=True, capture_output=True, text=True,
-                )
-                rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
-                print(rows[-1], flush=True)
+        for precision in precisions:
+            for count in POINT_COUNTS:
+                for resolution in RESOLUTIONS:
+                    result = subprocess.run(
+                        [sys.executable, __file__, "--weights", args.weights, "--repeats", str(args.repeats),
+                         "--one", points_file, str(count), str(resolution), precision],
+                        check=True, capture_output=True, text=True,
+                    )
+                    rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
+                    print(rows[-1], flush=True)
 
     lines = [
         "# Inference speed and memory (CPU)",
         "",
-        f"`python benchmarks/bench_speed.py --weights {args.weights} --repeats {args.repeats}` on "
+        f"`python benchmarks/bench_speed.py --weights {args.weights} --repeats {args.repeats} "
+        f"--precisions {args.precisions}` on "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads).",
         "",
@@ -94,19 +106,24 @@ def main() -> None:
         f"{args.repeats} runs after a warm-up; objects = detections scoring above {DEFAULT_SCORE_THRESHOLD} "
         "(each gets a mesh). Peak RSS is the whole process (Python, torch, weights, one prediction). "
         "`predict` and `rfdnet infer` feed the config's num_points by default (20K for the shipped "
-        "model), so an 80K-point scan runs at the 20K rows unless max_points says otherwise.",
+        "model), so an 80K-point scan runs at the 20K rows unless max_points says otherwise. "
+        "Decoder: the precision the occupancy decoder computed in (requested one in brackets).",
         "",
-        "| points | mesh grid | detector s | meshes s | total s per scene | objects | peak RSS MB |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| decoder | points | mesh grid | detector s | meshes s | total s per scene | objects | peak RSS MB |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
-        lines.append(f"| {r['points']:,} | {r['resolution']}³ | {r['detector_s']:.3f} | {r['mesh_s']:.3f} | "
-                     f"{r['total_s']:.3f} | {r['objects']} | {r['peak_rss_mb']:.0f} |")
+        lines.append(f"| {r['precision']} ({r['requested']}) | {r['points']:,} | {r['resolution']}³ | "
+                     f"{r['detector_s']:.3f} | {r['mesh_s']:.3f} | {r['total_s']:.3f} | {r['objects']} | "
+                     f"{r['peak_rss_mb']:.0f} |")
     lines += ["", "Targets of the product issue, at 80K points:"]
-    for resolution, limit in ((64, 1.0), (128, 3.0)):
-        row = next(r for r in rows if r["points"] == max(POINT_COUNTS) and r["resolution"] == resolution)
-        verdict = "met" if row["total_s"] <= limit else "not met"
-        lines.append(f"- {resolution}³: {row['total_s']:.2f} s per scene against <= {limit} s: {verdict}.")
+    for precision in precisions:
+        for resolution, limit in ((64, 1.0), (128, 3.0)):
+            row = next(r for r in rows if r["points"] == max(POINT_COUNTS) and r["resolution"] == resolution
+                       and r["requested"] == precision)
+            verdict = "met" if row["total_s"] <= limit else "not met"
+            lines.append(f"- {row['precision']} ({precision}), {resolution}³: {row['total_s']:.2f} s per scene "
+                         f"against <= {limit} s: {verdict}.")
     peak = max(r["peak_rss_mb"] for r in rows)
     lines.append(f"- Peak RSS: {peak:.0f} MB at most against <= 1500 MB: {'met' if peak <= 1500 else 'not met'}.")
     write_text(args.report, "\n".join(lines) + "\n")

@@ -1,6 +1,7 @@
 """`rfdnet evaluate` in both AP modes from one pass of the network over a split.
 
-    python benchmarks/eval_model.py --weights W --data DIR [--split test] [--resolution 128] --out-prefix PREFIX
+    python benchmarks/eval_model.py --weights W --data DIR [--split test] [--resolution 128] [--precision auto]
+        --out-prefix PREFIX
 
 Writes PREFIX.voc07.json and PREFIX.area.json, the documents `rfdnet evaluate --ap-mode voc07|area`
 writes, plus the seconds the pass took.
@@ -13,6 +14,7 @@ import json
 import time
 
 from rfdnet.api import load_model, upsampling_steps
+from rfdnet.model.precision import PRECISIONS, decoder_dtype
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split, reconstruction_summary
 from rfdnet.fileio import write_text
@@ -25,18 +27,21 @@ def main() -> None:
     parser.add_argument("--split", default="test")
     parser.add_argument("--resolution", type=int, default=None)
     parser.add_argument("--max-scenes", type=int, default=None)
+    parser.add_argument("--precision", choices=PRECISIONS, default="auto")
     parser.add_argument("--out-prefix", required=True)
     args = parser.parse_args()
-    network = load_model(args.weights).network
+    model = load_model(args.weights, precision=args.precision)
+    network = model.network
     steps = upsampling_steps(network.config, args.resolution)
     start = time.perf_counter()
-    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes)
+    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes,
+                                decoder_dtype(model.precision, model.device))
     seconds = time.perf_counter() - start
     reconstruction = reconstruction_summary(args.data, predictions[1], predictions[2])
     for mode in AP_MODES:
         metrics = assemble_metrics(args.data, *predictions, mode, reconstruction)
         metrics.update(split=args.split, weights=args.weights, resolution=network.config.shape.mesh_resolution0 * 2**steps,
-                       network_seconds=seconds)
+                       precision=model.precision, network_seconds=seconds)
         write_text(f"{args.out_prefix}.{mode}.json", json.dumps(metrics, indent=2) + "\n")
         print(format_metrics(metrics))
     print(f"{metrics['counts']['scenes']} scenes, network and meshes {seconds:.0f} s; wrote {args.out_prefix}.*.json")

@@ -20,6 +20,7 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import RfDNetConfig
 from rfdnet.data.dataset import add_height, sample_indices
 from rfdnet.errors import InputError
+from rfdnet.model.precision import decoder_dtype, resolve_precision
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.weights import DEFAULT_WEIGHTS, load_weights, read_metadata
 
@@ -93,13 +94,16 @@ def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | N
 class Predictor:
     """A loaded RfD-Net ready for scans: `predict(points)` -> [DetectedObject].
 
-    network: the RfDNet (eval mode) on `device`; metadata: the weights file's (stages, training).
+    network: the RfDNet (eval mode) on `device`; metadata: the weights file's (stages, training);
+    precision: what the occupancy decoder computes in, "fp32" or "bf16" (`rfdnet.model.precision`).
     """
 
-    def __init__(self, network: RfDNet, device: torch.device, metadata: dict | None = None):
+    def __init__(self, network: RfDNet, device: torch.device, metadata: dict | None = None,
+                 precision: str = "auto"):
         self.network = network.to(device).eval()
         self.device = device
         self.metadata = metadata or {}
+        self.precision = resolve_precision(precision, device)
 
     @property
     def config(self) -> RfDNetConfig:
@@ -119,7 +123,8 @@ class Predictor:
         steps = upsampling_steps(self.config, resolution)
         batch = prepare_points(points, self.config, max_points).to(self.device)
         result = self.network.reconstruct(batch, per_class=False, score_threshold=score_threshold,
-                                          upsampling_steps=steps)[0]
+                                          upsampling_steps=steps,
+                                          decoder_dtype=decoder_dtype(self.precision, self.device))[0]
         return [
             DetectedObject(CLASS_NAMES[int(c)], int(c), float(s), np.asarray(b, dtype=np.float64),
                            None if m.is_empty else m)
@@ -127,15 +132,20 @@ class Predictor:
         ]
 
 
-def load_model(path: str | os.PathLike | None = None, device: str | torch.device = "cpu") -> Predictor:
-    """The RfD-Net of weights file `path` (default: the weights shipped with the package), offline."""
+def load_model(path: str | os.PathLike | None = None, device: str | torch.device = "cpu",
+               precision: str = "auto") -> Predictor:
+    """The RfD-Net of weights file `path` (default: the weights shipped with the package), offline.
+
+    precision: the occupancy decoder's, "auto" (bf16 on CPUs with AMX, else fp32), "fp32" or "bf16".
+    """
     if path is None:
         if not DEFAULT_WEIGHTS.is_file():
             raise InputError("no shipped weights in this build; pass a weights file "
                              "(rfdnet export-weights turns a training checkpoint into one)")
         path = DEFAULT_WEIGHTS
     device = resolve_device(device)
-    return Predictor(load_weights(path, device), device, read_metadata(path))
+    precision = resolve_precision(precision, device)
+    return Predictor(load_weights(path, device), device, read_metadata(path), precision)
 
 
 @functools.lru_cache(maxsize=2)

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Sequence
 
 from rfdnet.errors import InputError
+from rfdnet.model.precision import PRECISIONS
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +35,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
                    help="mesh grid (MISE from 32^3; default 128)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
 
 
 def _nonneg_int(text: str) -> int:
@@ -112,7 +115,7 @@ def _cmd_demo(args: argparse.Namespace) -> None:
     from rfdnet.demo import run_demo
 
     run_demo(args.out, seed=args.seed, weights=args.weights, resolution=args.resolution,
-             score_threshold=args.score_threshold, device=args.device, force=args.force)
+             score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision)
 
 
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
@@ -148,14 +151,15 @@ def _cmd_infer(args: argparse.Namespace) -> None:
 
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
-              force=args.force)
+              force=args.force, precision=args.precision)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
     from rfdnet.evaluate import evaluate_model
 
     evaluate_model(args.data, args.split, args.weights, out=args.out, resolution=args.resolution,
-                   ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force)
+                   ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force,
+                   precision=args.precision)
 
 
 def _cmd_export_weights(args: argparse.Namespace) -> None:

@@ -34,7 +34,7 @@ IOU_THRESHOLDS = (0.25, 0.5)
 
 def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.PathLike | None = None,
              resolution: int | None = None, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
-             device: str = "cpu", force: bool = False) -> dict:
+             device: str = "cpu", force: bool = False, precision: str = "auto") -> dict:
     """Build and scan room `seed`, run the model (default: the shipped weights), write the outputs
     into `out` and print the objects and scores. -> {"objects": [DetectedObject], "scores": {...}}.
 
@@ -42,7 +42,7 @@ def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.Pa
     """
     start = time.perf_counter()
     check_output_dir(out, force)
-    model = load_model(weights, device)
+    model = load_model(weights, device, precision)
     scene, shapes, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=DEMO_POINTS),
                                       ProceduralSource())
     built = time.perf_counter()

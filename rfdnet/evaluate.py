@@ -38,6 +38,7 @@ from rfdnet.fileio import check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.detector import postprocess
+from rfdnet.model.precision import decoder_dtype
 from rfdnet.model.rfdnet import RfDNet, place_mesh
 from rfdnet.weights import DEFAULT_WEIGHTS
 
@@ -60,20 +61,26 @@ def evaluate_model(
     max_scenes: int | None = None,
     device: str = "cpu",
     force: bool = False,
+    precision: str = "auto",
 ) -> dict:
     """Evaluate weights file `weights` (default: the shipped weights) on `split` of `data_root`;
-    write JSON to `out` (if given) atomically, print the table; -> the metrics document."""
+    write JSON to `out` (if given) atomically, print the table; -> the metrics document.
+
+    precision: the occupancy decoder's (`rfdnet.model.precision`); the document records the one used.
+    """
     start = time.perf_counter()
     if ap_mode not in AP_MODES:
         raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
     if out is not None:
         check_output_file(out, force)
-    network = load_model(weights, device).network
+    model = load_model(weights, device, precision)
+    network = model.network
     steps = upsampling_steps(network.config, resolution)
-    split_predictions = predict_split(network, data_root, split, steps, max_scenes)
+    split_predictions = predict_split(network, data_root, split, steps, max_scenes,
+                                      decoder_dtype(model.precision, model.device))
     metrics = assemble_metrics(data_root, *split_predictions, ap_mode)
     metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights),
-                   resolution=network.config.shape.mesh_resolution0 * 2**steps)
+                   resolution=network.config.shape.mesh_resolution0 * 2**steps, precision=model.precision)
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
     print(format_metrics(metrics))
@@ -83,7 +90,8 @@ def evaluate_model(
 
 
 def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps: int,
-                  max_scenes: int | None = None) -> tuple[list[dict], list[dict], list[dict]]:
+                  max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32
+                  ) -> tuple[list[dict], list[dict], list[dict]]:
     """Run the network over (the first `max_scenes` of) a split. -> per scene (detections without
     meshes, detections with meshes, ground truth), what assemble_metrics takes, in any AP mode."""
     scene_ids = read_split(data_root, split)[:max_scenes]
@@ -94,7 +102,7 @@ def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, ste
         scene = load_scene(scene_path(data_root, scene_id))
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
-        boxes_only, meshed = predict_scene(network, scene, index, steps)
+        boxes_only, meshed = predict_scene(network, scene, index, steps, decoder_dtype)
         detections.append(boxes_only)
         predictions.append(meshed)
         truths.append(ground_truth(data_root, scene))
@@ -109,7 +117,8 @@ def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, ste
 MESH_SCORE_FLOOR = 0.05
 
 
-def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> tuple[dict, dict]:
+def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int,
+                  decoder_dtype: torch.dtype = torch.float32) -> tuple[dict, dict]:
     """The evaluation detections of one scene: per-class proposals after 3D NMS.
 
     -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes).
@@ -120,7 +129,7 @@ def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int) -> tupl
         outputs = network.detector(points)
     detections = postprocess(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)[0]
     meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR, upsampling_steps=steps,
-                                 detector_outputs=outputs)[0]
+                                 detector_outputs=outputs, decoder_dtype=decoder_dtype)[0]
     return detections, meshed
 
 

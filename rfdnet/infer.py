@@ -33,6 +33,7 @@ def run_infer(
     scale: float | None = None,
     device: str = "cpu",
     force: bool = False,
+    precision: str = "auto",
 ) -> list[DetectedObject]:
     """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
 
@@ -43,7 +44,7 @@ def run_infer(
     check_output_dir(out, force)
     resolve_device(device)
     points = read_points(input_path, up=up, scale=scale)
-    model = load_model(weights, device)
+    model = load_model(weights, device, precision)
     objects = model.predict(points, resolution=resolution, score_threshold=score_threshold)
     title = f"{Path(input_path).name}: {len(objects)} objects (score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)

@@ -52,8 +52,10 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
 
     assert _evaluate(tmp_path, data, weights) == 2
     assert "exists; pass --force" in capsys.readouterr().err
-    assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force") == 0
-    assert json.loads((tmp_path / "metrics.json").read_text())["counts"]["scenes"] == 1
+    assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force", "--precision", "bf16") == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["counts"]["scenes"] == 1 and metrics["precision"] == "bf16"
+    _check_layout(metrics)
 
 
 def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, capsys):
@@ -64,7 +66,7 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
         "proposals": np.arange(s.num_objects),
         "meshes": [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
     } for s in scenes])
-    def predict(network, scene, index, steps):
+    def predict(network, scene, index, steps, decoder_dtype):
         truth = next(truths)
         return truth, truth
 

@@ -4,7 +4,9 @@ import torch
 import trimesh
 
 from rfdnet.eval.completion import mesh_iou
-from rfdnet.mesh.mise import dense_grid, extract_meshes, grid_to_mesh, mise_grid
+from rfdnet.mesh.mise import (
+    dense_grid, extract_meshes, fine_points_of_cells, fine_points_of_cells_reference, grid_to_mesh, mise_grid,
+)
 
 
 def _spheres(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
@@ -19,6 +21,16 @@ def _box_and_bar(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
     body = torch.all(points.abs() < torch.tensor([0.4, 0.3, 0.2]), dim=1)
     bar = (points[:, 0].abs() < 0.035) & (points[:, 1].abs() < 0.3) & (points[:, 2] > 0.2) & (points[:, 2] < 0.45)
     return torch.where(body | bar, 5.0, -5.0)
+
+
+@pytest.mark.parametrize("size", [1, 2, 7])
+def test_fine_points_of_cells_matches_reference(size):
+    cells = torch.rand(3, size, size, size, generator=torch.Generator().manual_seed(size)) < 0.2
+    cells[0, 0, 0, 0] = True
+    points = fine_points_of_cells(cells)
+    assert points.shape == (3, 2 * size + 1, 2 * size + 1, 2 * size + 1)
+    assert torch.equal(points, fine_points_of_cells_reference(cells))
+    assert points[0, :3, :3, :3].all()  # the 27 points of the marked corner cell
 
 
 @pytest.mark.parametrize("fn", [_spheres, _box_and_bar])

@@ -12,6 +12,8 @@ from rfdnet.ops import (
     group_points,
     group_points_reference,
     interpolation_weights,
+    linear_relu,
+    linear_relu_reference,
     three_interpolate,
     three_interpolate_reference,
     three_nn,
@@ -201,3 +203,16 @@ def test_gradients_propagate():
     ones = torch.ones(2, 20, dtype=torch.float64)
     uses = torch.zeros(2, 12, dtype=torch.float64).scatter_add(1, groups.reshape(2, -1), ones)
     torch.testing.assert_close(x.grad, uses[:, None].expand(-1, 3, -1))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_linear_relu_matches_reference(dtype):
+    torch.manual_seed(0)
+    x, weight, bias = torch.randn(300, 48), torch.randn(40, 48), torch.randn(40)
+    x, weight, bias = x.to(dtype), weight.to(dtype), bias.to(dtype)
+    out = linear_relu(x, weight, bias)
+    reference = linear_relu_reference(x, weight, bias)
+    assert out.dtype == dtype and out.shape == (300, 40)
+    assert (out >= 0).all() and (out == 0).any()
+    tolerance = 1e-5 if dtype == torch.float32 else 2e-2
+    torch.testing.assert_close(out.float(), reference.float(), atol=tolerance * reference.abs().max().item(), rtol=0)

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from rfdnet.geometry.transforms import canonical_to_scene
@@ -93,6 +94,35 @@ def test_folded_decoder_equals_eval_forward():
         reference = decoder(points, z, code)
         folded = decoder.query(points.reshape(-1, 3), torch.arange(3).repeat_interleave(50), decoder.fold(code, z))
     torch.testing.assert_close(folded.reshape(3, 50), reference, atol=1e-5, rtol=1e-5)
+
+
+def test_bfloat16_folded_decoder_stays_close_to_float32():
+    decoder = _randomised_decoder()
+    code, points = torch.randn(3, 64), torch.rand(3 * 50, 3) - 0.5
+    objects = torch.arange(3).repeat_interleave(50)
+    with torch.no_grad():
+        exact = decoder.query(points, objects, decoder.fold(code))
+        low = decoder.query(points, objects, decoder.fold(code, dtype=torch.bfloat16))
+    assert low.dtype == torch.float32
+    # bfloat16 keeps 8 bits of mantissa: errors of a few parts in a thousand of the logits' scale.
+    scale = exact.abs().max()
+    assert (low - exact).abs().max() < 0.02 * scale
+    assert (low - exact).abs().max() > 0  # it did compute in bfloat16
+
+
+def test_precision_auto_takes_bf16_only_on_amx_cpus(monkeypatch):
+    from rfdnet.errors import InputError
+    from rfdnet.model import precision
+
+    monkeypatch.setattr(precision, "cpu_has_amx_bf16", lambda: True)
+    assert precision.resolve_precision("auto", torch.device("cpu")) == "bf16"
+    assert precision.resolve_precision("auto", torch.device("cuda")) == "fp32"
+    assert precision.decoder_dtype("fp32", torch.device("cpu")) == torch.float32
+    monkeypatch.setattr(precision, "cpu_has_amx_bf16", lambda: False)
+    assert precision.resolve_precision("auto", torch.device("cpu")) == "fp32"
+    assert precision.decoder_dtype("bf16", torch.device("cpu")) == torch.bfloat16
+    with pytest.raises(InputError, match="unknown precision"):
+        precision.resolve_precision("fp16", torch.device("cpu"))
 
 
 def test_shape_encoder_pipeline_shapes_and_masking():

@@ -59,6 +59,34 @@ def _active_cells(values: torch.Tensor, level: float) -> torch.Tensor:
     return mixed.squeeze(1)
 
 
+def fine_points_of_cells(cells: torch.Tensor) -> torch.Tensor:
+    """The points of the twice finer grid that lie in (the closure of) the marked cells.
+
+    cells: (B, n, n, n) bool -> (B, 2n+1, 2n+1, 2n+1) bool. Separable: along each axis, an odd
+    fine index lies inside one coarse cell and an even one on the face of the two around it.
+    """
+    mask = cells
+    for axis in (1, 2, 3):
+        n = mask.shape[axis]
+        shape = list(mask.shape)
+        shape[axis] = 2 * n + 1
+        out = mask.new_zeros(shape)
+        odd, even = [slice(None)] * 4, [slice(None)] * 4
+        odd[axis], even[axis] = slice(1, 2 * n, 2), slice(0, 2 * n + 1, 2)
+        out[tuple(odd)] = mask
+        faces = out[tuple(even)]  # a view: (..., n + 1, ...) along `axis`
+        faces.narrow(axis, 0, n).logical_or_(mask)
+        faces.narrow(axis, 1, n).logical_or_(mask)
+        mask = out
+    return mask
+
+
+def fine_points_of_cells_reference(cells: torch.Tensor) -> torch.Tensor:
+    """Nearest upsampling to fine cells, then any of a point's 8 cells; the oracle for the above."""
+    fine_cells = F.interpolate(cells.float().unsqueeze(1), scale_factor=2, mode="nearest")
+    return F.max_pool3d(fine_cells, kernel_size=2, stride=1, padding=1).squeeze(1) > 0
+
+
 def mise_grid(
     fn: OccupancyFn,
     num_objects: int,
@@ -79,9 +107,7 @@ def mise_grid(
         active = _active_cells(values, level)
         resolution *= 2
         values = F.interpolate(values.unsqueeze(1), size=(resolution + 1,) * 3, mode="trilinear", align_corners=True).squeeze(1)
-        # A fine point is needed when any fine cell around it lies in an active coarse cell.
-        fine_cells = F.interpolate(active.float().unsqueeze(1), scale_factor=2, mode="nearest")
-        need = F.max_pool3d(fine_cells, kernel_size=2, stride=1, padding=1).squeeze(1) > 0
+        need = fine_points_of_cells(active)
         # Points already known from the coarser grid (even indices) keep their exact values.
         need[:, ::2, ::2, ::2] = False
         where = need.nonzero()
@@ -103,10 +129,13 @@ def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> t
     padded = np.pad(values, 1, constant_values=level - 1e3)
     if not (padded.max() > level > padded.min()):
         return trimesh.Trimesh()
+    # Lewiner's marching cubes shares vertices between cells, so its mesh is watertight as it comes.
+    # Merging coincident vertices (trimesh's process) collapsed its rare zero-area triangles into
+    # open edges.
     verts, faces, _, _ = marching_cubes(padded, level=level)
     verts = (verts - 1) * (2 * QUERY_BOUND / resolution) - QUERY_BOUND
     # skimage orients faces for increasing values outward; occupancy grows inward, so flip.
-    return trimesh.Trimesh(verts, faces[:, ::-1], process=True)
+    return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
 
 def extract_meshes(

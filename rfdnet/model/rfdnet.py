@@ -129,15 +129,16 @@ class RfDNet(nn.Module):
 
     @torch.no_grad()
     def reconstruct(self, points: Tensor, per_class: bool = False, score_threshold: float = 0.0,
-                    upsampling_steps: int | None = None, detector_outputs: dict[str, Tensor] | None = None
-                    ) -> list[dict]:
+                    upsampling_steps: int | None = None, detector_outputs: dict[str, Tensor] | None = None,
+                    decoder_dtype: torch.dtype = torch.float32) -> list[dict]:
         """Test-time RfD-Net: 3D NMS, shape codes with z = 0, MISE meshes placed by the boxes.
 
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
         "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame] (M,)}; rows that share a
         proposal (per_class) share its mesh. upsampling_steps: MISE refinements of the 32^3 grid
         (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
-        when the caller already has them.
+        when the caller already has them. decoder_dtype: what the decoder's blocks compute in
+        (`rfdnet.model.precision`).
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
@@ -151,14 +152,15 @@ class RfDNet(nn.Module):
             if len(unique) == 0:
                 continue
             boxes, field = self.occupancy_fields(points[b:b + 1], all_boxes[b:b + 1],
-                                                 out["proposal_features"][b:b + 1], unique)
+                                                 out["proposal_features"][b:b + 1], unique, decoder_dtype)
             meshes, _ = extract_meshes(field, len(unique), sc.mesh_resolution0, steps, sc.mesh_threshold)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
         return detections
 
     @torch.no_grad()
-    def occupancy_fields(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray
+    def occupancy_fields(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray,
+                         decoder_dtype: torch.dtype = torch.float32
                          ) -> tuple[np.ndarray, Callable[[Tensor, Tensor], Tensor]]:
         """The test-time (z = 0) occupancy fields of some proposals of one scene.
 
@@ -170,7 +172,7 @@ class RfDNet(nn.Module):
         chosen = _take(boxes, index)
         features = _take(proposal_features.transpose(1, 2), index)
         code = self.encode(points[..., :3], chosen, features)["code"][0]
-        folded = self.decoder.fold(code)
+        folded = self.decoder.fold(code, dtype=decoder_dtype)
 
         def field(p: Tensor, o: Tensor) -> Tensor:
             return self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu()

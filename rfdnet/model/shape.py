@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from rfdnet.ops.linear import linear_relu
+
 
 QUERY_CHUNK = 8192
 
@@ -173,7 +175,7 @@ class OccupancyDecoder(nn.Module):
         return self.fc_out(F.relu(self.cbn_out(net, code))).squeeze(-1)
 
     @torch.no_grad()
-    def fold(self, code: Tensor, z: Tensor | None = None) -> dict[str, Tensor]:
+    def fold(self, code: Tensor, z: Tensor | None = None, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
         """Per-object constants of the eval-mode decoder, for `query`.
 
         In eval mode every CBN is a per-object affine map, so for each object: the second CBN of a
@@ -184,7 +186,9 @@ class OccupancyDecoder(nn.Module):
 
         code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
         tensors: s{i}, t{i} (B, F) the first CBN of block i; w{i} (B, F, F), b{i} (B, F) its
-        folded first linear layer (x @ w + b); s_out, t_out (B, F) the last CBN.
+        folded first linear layer (x @ w.T + b, w laid out as nn.Linear's); u{i} (B, F, F) its
+        second linear layer, shared by all objects (x @ u); s_out, t_out (B, F) the last CBN. dtype: what the blocks compute in
+        (bfloat16: see `rfdnet.model.precision`); the folding itself runs in float32.
         """
         if z is None:
             z = code.new_zeros(code.shape[0], self.latent_dim)
@@ -194,12 +198,13 @@ class OccupancyDecoder(nn.Module):
             s0, t0 = block.cbn0.fold(code)
             s1, t1 = block.cbn1.fold(code)
             folded[f"s{i}"], folded[f"t{i}"] = s0, t0 + s0 * stream_bias
-            folded[f"w{i}"] = block.fc0.weight.t().unsqueeze(0) * s1.unsqueeze(1)
+            folded[f"w{i}"] = block.fc0.weight.unsqueeze(0) * s1.unsqueeze(2)
             folded[f"b{i}"] = block.fc0.bias * s1 + t1
+            folded[f"u{i}"] = block.fc1.weight.t().expand(code.shape[0], -1, -1)
             stream_bias = stream_bias + block.fc1.bias
         s_out, t_out = self.cbn_out.fold(code)
         folded["s_out"], folded["t_out"] = s_out, t_out + s_out * stream_bias
-        return folded
+        return {name: value.to(dtype) for name, value in folded.items()}
 
     @torch.no_grad()
     def query(self, points: Tensor, objects: Tensor, folded: dict[str, Tensor]) -> Tensor:
@@ -222,14 +227,19 @@ class OccupancyDecoder(nn.Module):
         return out
 
     def _query_one(self, points: Tensor, c: dict[str, Tensor]) -> Tensor:
-        """The folded decoder for the queries of one object. points: (T, 3) -> (T,)."""
-        net = points @ self.fc_p.weight.t()  # the residual stream, its biases folded into the shifts
-        for i, block in enumerate(self.blocks):
+        """The folded decoder for the queries of one object. points: (T, 3) -> (T,) float32.
+
+        The first and last layers stay in float32: bfloat16 would round the coordinates to a
+        fraction of a 128^3 cell.
+        """
+        # The residual stream, its biases folded into the shifts.
+        net = (points @ self.fc_p.weight.t()).to(c["w0"].dtype)
+        for i in range(len(self.blocks)):
             h = torch.addcmul(c[f"t{i}"], net, c[f"s{i}"]).relu_()
-            h = torch.addmm(c[f"b{i}"], h, c[f"w{i}"]).relu_()
-            net.addmm_(h, block.fc1.weight.t())
+            h = linear_relu(h, c[f"w{i}"], c[f"b{i}"])
+            net.addmm_(h, c[f"u{i}"])
         net = torch.addcmul(c["t_out"], net, c["s_out"]).relu_()
-        return self.fc_out(net).squeeze(-1)
+        return self.fc_out(net.float()).squeeze(-1)
 
 
 def kl_standard_normal(mean: Tensor, log_std: Tensor) -> Tensor:

@@ -1,4 +1,5 @@
-"""PointNet++ point ops: a fast CPU path beside a plain-torch reference for each (any device)."""
+"""PointNet++ point ops and the decoder's fused linear layer: a fast CPU path beside a plain-torch
+reference for each (any device)."""
 
 from rfdnet.ops.ball_query import ball_query, ball_query_reference
 from rfdnet.ops.grouping import gather_points, gather_points_reference, group_points, group_points_reference
@@ -9,6 +10,7 @@ from rfdnet.ops.interpolate import (
     three_nn,
     three_nn_reference,
 )
+from rfdnet.ops.linear import linear_relu, linear_relu_reference
 from rfdnet.ops.sampling import furthest_point_sample, furthest_point_sample_reference
 
 __all__ = [
@@ -21,6 +23,8 @@ __all__ = [
     "group_points",
     "group_points_reference",
     "interpolation_weights",
+    "linear_relu",
+    "linear_relu_reference",
     "three_interpolate",
     "three_interpolate_reference",
     "three_nn",

@@ -1,0 +1,47 @@
+"""Numeric precision of the occupancy decoder during mesh extraction.
+
+MISE spends most of a prediction in the decoder's matrix products. On CPUs with AMX (Intel Xeon
+4th generation and later) bfloat16 products run several times faster than float32 ones; elsewhere
+on CPU they are emulated and slower. "auto" therefore takes bfloat16 only on an AMX CPU, and float32
+on other CPUs and on CUDA. What bfloat16 changes in the meshes and the metrics is measured in
+`docs/results/mesh.md` and `docs/results/shape.md`.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from rfdnet.errors import InputError
+
+if TYPE_CHECKING:  # the CLI reads PRECISIONS without paying for torch
+    import torch
+
+PRECISIONS = ("auto", "fp32", "bf16")
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_has_amx_bf16() -> bool:
+    """Whether this CPU reports AMX bfloat16 tiles (Linux /proc/cpuinfo; False where unreadable)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return any(line.startswith("flags") and "amx_bf16" in line.split() for line in text.splitlines())
+
+
+def resolve_precision(precision: str, device: torch.device) -> str:
+    """"auto" | "fp32" | "bf16" -> "fp32" | "bf16" for a decoder on `device`."""
+    if precision not in PRECISIONS:
+        raise InputError(f"unknown precision {precision!r}; use one of {', '.join(PRECISIONS)}")
+    if precision == "auto":
+        return "bf16" if device.type == "cpu" and cpu_has_amx_bf16() else "fp32"
+    return precision
+
+
+def decoder_dtype(precision: str, device: torch.device) -> torch.dtype:
+    """The dtype the decoder's blocks compute in for `precision` on `device`."""
+    import torch
+
+    return torch.bfloat16 if resolve_precision(precision, device) == "bf16" else torch.float32
