@@ -87,7 +87,7 @@ train:
   lr_end_to_end: 0.0001
   lr_step_epochs: 10
   lr_decay: 0.5
-  epochs: 18
+  epochs: 40
   batch_size: 8
   val_every: 6
   seed: 0
