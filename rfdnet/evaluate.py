@@ -44,6 +44,7 @@ from rfdnet.weights import DEFAULT_WEIGHTS
 
 IOU_THRESHOLDS = (0.25, 0.5)
 RECONSTRUCTION_MIN_IOU = 0.5
+PER_CLASS_KEYS = ("iou_32", "chamfer_l1", "fscore")
 RECONSTRUCTION_KEYS = ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore", "fscore@0.01", "fscore@0.02",
                        "occupancy_iou")
 RECONSTRUCTION_RULE = ("each GT object with a same-class detection at box IoU >= 0.5 takes the highest-scoring "
@@ -141,7 +142,7 @@ def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
 
 
 def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predictions: list[dict], truths: list[dict],
-                     ap_mode: str, reconstruction: tuple[dict, int, int] | None = None) -> dict:
+                     ap_mode: str, reconstruction: tuple[dict, dict, int, int] | None = None) -> dict:
     """The metrics document from per-scene detections (boxes), predictions (reconstruct's dicts,
     with meshes) and ground_truth dicts. reconstruction: reconstruction_summary's result when it is
     already computed (it does not depend on the AP mode)."""
@@ -149,12 +150,13 @@ def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predi
     completion = evaluate_completion(predictions, truths, IOU_THRESHOLDS, ap_mode)
     if reconstruction is None:
         reconstruction = reconstruction_summary(data_root, predictions, truths)
-    reconstruction, matched, total = reconstruction
+    reconstruction, per_class, matched, total = reconstruction
     return {
         "ap_mode": ap_mode,
         "detection": _map_section(detection),
         "completion": _map_section(completion),
         "reconstruction": reconstruction,
+        "reconstruction_per_class": per_class,
         "counts": {"scenes": len(truths), "gt_objects": total, "reconstructed_objects": matched},
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
                   "completion_voxel_size_m": 0.047, "meshed_score_floor": MESH_SCORE_FLOOR},
@@ -165,8 +167,12 @@ SURFACE_SAMPLES = 30_000  # per mesh, for Chamfer and F-score
 
 
 def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict]
-                           ) -> tuple[dict, int, int]:
-    """Table-3 metrics averaged over the GT objects matched by a detection; -> (metrics, matched, total)."""
+                           ) -> tuple[dict, dict, int, int]:
+    """Table-3 metrics averaged over the GT objects matched by a detection.
+
+    -> (metrics, per class {name: {"objects", "iou_32", "chamfer_l1", "fscore"}} over the classes
+    with matched objects, matched, total).
+    """
     rng = np.random.default_rng(0)
     rows, total = [], 0
     for pred, gt in zip(predictions, truths):
@@ -188,10 +194,16 @@ def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict]
             metrics["fscore"] = metrics["fscore@0.01"]
             samples = load_shape(data_root, shape_id)
             metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
-            rows.append(metrics)
+            rows.append((int(class_id), metrics))
     if not rows:
-        return {key: None for key in RECONSTRUCTION_KEYS}, 0, total
-    return {key: float(np.mean([r[key] for r in rows])) for key in RECONSTRUCTION_KEYS}, len(rows), total
+        return {key: None for key in RECONSTRUCTION_KEYS}, {}, 0, total
+    per_class = {}
+    for class_id in sorted({c for c, _ in rows}):
+        of_class = [m for c, m in rows if c == class_id]
+        per_class[CLASS_NAMES[class_id]] = {"objects": len(of_class), **{
+            key: float(np.mean([m[key] for m in of_class])) for key in PER_CLASS_KEYS}}
+    return ({key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class, len(rows),
+            total)
 
 
 def _canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
@@ -227,5 +239,9 @@ def format_metrics(metrics: dict) -> str:
     values = "  ".join(f"{k} {'n/a' if rec[k] is None else f'{rec[k]:.4f}'}" for k in RECONSTRUCTION_KEYS[:5] + ("occupancy_iou",))
     lines.append(f"reconstruction ({counts['reconstructed_objects']} of {counts['gt_objects']} GT objects "
                  f"matched at box IoU >= 0.5): {values}")
+    per_class = metrics.get("reconstruction_per_class", {})
+    if per_class:
+        lines.append("  iou_32 per class: " + ", ".join(
+            f"{name} {v['iou_32']:.3f} ({v['objects']})" for name, v in per_class.items()))
     lines.append(f"  {FSCORE_RULE}")
     return "\n".join(lines)

@@ -80,6 +80,9 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     assert metrics["counts"]["reconstructed_objects"] == 4
     assert min(rec["iou_16"], rec["iou_32"], rec["iou_64"]) > 0.99 and rec["fscore@0.02"] > 0.95
     assert rec["occupancy_iou"] > 0.99
+    per_class = metrics["reconstruction_per_class"]
+    assert set(per_class) == {"table", "chair"} and sum(v["objects"] for v in per_class.values()) == 4
+    assert all(v["iou_32"] > 0.99 for v in per_class.values())
     # Two independent dense samplings of one surface: their spacing, not the mesh, keeps F@1% below 1.
     assert 0.9 < rec["fscore"] == rec["fscore@0.01"] <= 1.0
     assert rec["chamfer_l1"] < 0.01
