@@ -72,6 +72,7 @@ def main() -> None:
                                  args.repeats)))
         return
     precisions = args.precisions.split(",")
+    num_points = load_model(args.weights).config.data.num_points
     if not set(precisions) <= set(PRECISIONS):
         parser.error(f"--precisions: each of {', '.join(PRECISIONS)}")
 
@@ -105,8 +106,9 @@ def main() -> None:
         "subsampled to each count and fed to the network at that count. Median of "
         f"{args.repeats} runs after a warm-up; objects = detections scoring above {DEFAULT_SCORE_THRESHOLD} "
         "(each gets a mesh). Peak RSS is the whole process (Python, torch, weights, one prediction). "
-        "`predict` and `rfdnet infer` feed the config's num_points by default (20K for the shipped "
-        "model), so an 80K-point scan runs at the 20K rows unless max_points says otherwise. "
+        f"`predict` and `rfdnet infer` feed the config's num_points by default ({num_points // 1000}K for "
+        f"these weights), so an 80K-point scan runs at the {num_points // 1000}K rows unless max_points says "
+        "otherwise. "
         "Decoder: the precision the occupancy decoder computed in (requested one in brackets).",
         "",
         "| decoder | points | mesh grid | detector s | meshes s | total s per scene | objects | peak RSS MB |",

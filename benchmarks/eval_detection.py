@@ -1,4 +1,4 @@
-"""Detection mAP of a detector checkpoint on a split, both AP flavours, and the run's learning curve.
+"""Detection mAP of a checkpoint's detector on a split, both AP flavours, and the run's learning curve.
 
     python benchmarks/eval_detection.py --checkpoint runs/det-small/best.pt --data data/synth200 \
         --split test --run runs/det-small --report docs/results/detection.md
@@ -42,7 +42,10 @@ def main() -> None:
     checkpoint = load_checkpoint(args.checkpoint)
     config = config_from_dict(RfDNetConfig, checkpoint["config"])
     model = VoteNetDetector(config.detector, checkpoint["mean_sizes"].numpy())
-    model.load_state_dict(checkpoint["model"])
+    state = checkpoint["model"]
+    if checkpoint["stage"] != "detection":  # a shape stage's checkpoint holds the whole RfD-Net
+        state = {k.removeprefix("detector."): v for k, v in state.items() if k.startswith("detector.")}
+    model.load_state_dict(state)
     model.eval()
     scene_ids = read_split(args.data, args.split)
     predictions, truths = [], []

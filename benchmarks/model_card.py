@@ -51,6 +51,8 @@ def table(metrics: dict) -> list[str]:
     lines += ["", f"Reconstruction ({counts['reconstructed_objects']} of {counts['gt_objects']} ground-truth objects "
               f"matched by a same-class detection at box IoU >= 0.5, {counts['scenes']} scenes, meshes at "
               f"{metrics['resolution']}³): {values}. {metrics['rules']['fscore']}."]
+    if "precision" in metrics:
+        lines += ["", f"Occupancy decoder arithmetic: {metrics['precision']} (`--precision`)."]
     return lines
 
 

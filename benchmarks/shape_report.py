@@ -90,6 +90,13 @@ def main() -> None:
         lines.append(f"| {name} | {c['reconstructed_objects']} / {c['gt_objects']} | {r['iou_16']:.3f} | {r['iou_32']:.3f} | "
                      f"{r['iou_64']:.3f} | {r['occupancy_iou']:.3f} | {r['chamfer_l1']:.4f} | {r['fscore@0.01']:.3f} | "
                      f"{r['fscore@0.02']:.3f} |")
+    per_class = {name: modes["voc07"].get("reconstruction_per_class") for name, modes in models.items()}
+    if all(per_class.values()):
+        lines += ["", "IoU at 32³ per class (objects matched):", "",
+                  "| class | " + " | ".join(per_class) + " |", "|---|" + "---:|" * len(per_class)]
+        for cls in CLASS_NAMES:
+            cells = [f"{v[cls]['iou_32']:.3f} ({v[cls]['objects']})" if cls in v else "—" for v in per_class.values()]
+            lines.append(f"| {cls} | " + " | ".join(cells) + " |")
     lines += ["", "## Targets of the shape issue (held-out test split)", ""]
     values = {"completion mAP@0.5 (VOC07)": first["completion"]["mAP@0.5"],
               "reconstruction IoU at 32³": first["reconstruction"]["iou_32"]}

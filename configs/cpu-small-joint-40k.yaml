@@ -5,6 +5,6 @@ base: cpu-small-joint.yaml
 data:
   num_points: 40000
 train:
-  epochs: 8
-  lr_step_epochs: 6
-  val_every: 4
+  epochs: 6
+  lr_step_epochs: 4
+  val_every: 6
