@@ -79,38 +79,35 @@ def main() -> None:
     if not objects:
         raise SystemExit("no detections above the score threshold in these scenes")
 
+    def extract(fn, n: int, steps: int):
+        """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
+        def run():
+            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps)
+            return grid, queries, [grid_to_mesh(v) for v in grid.numpy()]
+        return timed(run)
+
     rows, low_rows = [], []
     for steps in range(3):
         resolution = sc.mesh_resolution0 * 2**steps
-        mise_s = dense_s = mise_q = dense_q = 0.0
-        ious = []
-        for field, n in fields:
-            (mise, queries), seconds = timed(lambda: mise_grid(field, n, sc.mesh_resolution0, steps))
-            _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in mise.numpy()])  # as extract_meshes does
-            mise_s, mise_q = mise_s + seconds + mc_seconds, mise_q + queries
+        mise_s = dense_s = mise_q = dense_q = low_s = 0.0
+        ious, low_ious, gaps, floors = [], [], [], []
+        for (field, n), (low_field, _) in zip(fields, low_fields):
+            (mise, queries, meshes), seconds = extract(field, n, steps)
+            mise_s, mise_q = mise_s + seconds, mise_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
             _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
             ious += grid_ious(mise, grid)
+            (low, _, low_meshes), seconds = extract(low_field, n, steps)
+            low_s += seconds
+            low_ious += grid_ious(low, mise)
+            gaps += [surface_gap(a, b) for a, b in zip(low_meshes, meshes)]
+            floors += [surface_gap(b, b) for b in meshes]
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
                      float(np.mean(ious)) if ious else float("nan"), float(np.min(ious)) if ious else float("nan")))
         print(rows[-1], flush=True)
-
-        exact_s = low_s = 0.0
-        low_ious, gaps, floors = [], [], []
-        for (field, n), (low_field, _) in zip(fields, low_fields):
-            def extract(fn):
-                grid, _ = mise_grid(fn, n, sc.mesh_resolution0, steps)
-                return grid, [grid_to_mesh(v) for v in grid.numpy()]
-            (exact, exact_meshes), seconds = timed(lambda: extract(field))
-            exact_s += seconds
-            (low, low_meshes), seconds = timed(lambda: extract(low_field))
-            low_s += seconds
-            low_ious += grid_ious(low, exact)
-            gaps += [surface_gap(a, b) for a, b in zip(low_meshes, exact_meshes)]
-            floors += [surface_gap(b, b) for b in exact_meshes]
         cell = 2 * QUERY_BOUND / resolution
-        low_rows.append((resolution, exact_s / objects, low_s / objects, float(np.mean(low_ious)),
+        low_rows.append((resolution, mise_s / objects, low_s / objects, float(np.mean(low_ious)),
                          float(np.min(low_ious)), float(np.nanmean(gaps)) / cell, float(np.nanmax(gaps)) / cell,
                          float(np.nanmean(floors)) / cell))
         print(low_rows[-1], flush=True)
@@ -138,7 +135,8 @@ def main() -> None:
         "",
         "## bfloat16 decoder against float32",
         "",
-        "Both by MISE, marching cubes included. Grid IoU as above, of the bfloat16 grid against the float32 "
+        "Both by MISE, marching cubes included (the float32 column is the MISE column above). Grid IoU "
+        "as above, of the bfloat16 grid against the float32 "
         "one. Surface gap: the mean distance between the two meshes' surfaces (half the symmetric "
         f"Chamfer-L1 of {SURFACE_SAMPLES:,} samples each), in grid cells of that resolution, per object; "
         "sampling floor: the same measure of each float32 mesh against itself, sampled anew.",

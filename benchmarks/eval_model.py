@@ -14,7 +14,7 @@ import json
 import time
 
 from rfdnet.api import load_model, upsampling_steps
-from rfdnet.model.precision import PRECISIONS, decoder_dtype
+from rfdnet.model.precision import PRECISIONS
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split, reconstruction_summary
 from rfdnet.fileio import write_text
@@ -34,8 +34,7 @@ def main() -> None:
     network = model.network
     steps = upsampling_steps(network.config, args.resolution)
     start = time.perf_counter()
-    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes,
-                                decoder_dtype(model.precision, model.device))
+    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes, model.decoder_dtype)
     seconds = time.perf_counter() - start
     reconstruction = reconstruction_summary(args.data, predictions[1], predictions[2])
     for mode in AP_MODES:

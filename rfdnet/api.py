@@ -109,6 +109,11 @@ class Predictor:
     def config(self) -> RfDNetConfig:
         return self.network.config
 
+    @property
+    def decoder_dtype(self) -> torch.dtype:
+        """The dtype of `precision`, what RfDNet.reconstruct takes."""
+        return decoder_dtype(self.precision, self.device)
+
     def predict(self, points: np.ndarray, resolution: int | None = None,
                 score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None
                 ) -> list[DetectedObject]:
@@ -123,8 +128,7 @@ class Predictor:
         steps = upsampling_steps(self.config, resolution)
         batch = prepare_points(points, self.config, max_points).to(self.device)
         result = self.network.reconstruct(batch, per_class=False, score_threshold=score_threshold,
-                                          upsampling_steps=steps,
-                                          decoder_dtype=decoder_dtype(self.precision, self.device))[0]
+                                          upsampling_steps=steps, decoder_dtype=self.decoder_dtype)[0]
         return [
             DetectedObject(CLASS_NAMES[int(c)], int(c), float(s), np.asarray(b, dtype=np.float64),
                            None if m.is_empty else m)
@@ -144,7 +148,6 @@ def load_model(path: str | os.PathLike | None = None, device: str | torch.device
                              "(rfdnet export-weights turns a training checkpoint into one)")
         path = DEFAULT_WEIGHTS
     device = resolve_device(device)
-    precision = resolve_precision(precision, device)
     return Predictor(load_weights(path, device), device, read_metadata(path), precision)
 
 

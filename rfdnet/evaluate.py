@@ -38,7 +38,6 @@ from rfdnet.fileio import check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.detector import postprocess
-from rfdnet.model.precision import decoder_dtype
 from rfdnet.model.rfdnet import RfDNet, place_mesh
 from rfdnet.weights import DEFAULT_WEIGHTS
 
@@ -77,8 +76,7 @@ def evaluate_model(
     model = load_model(weights, device, precision)
     network = model.network
     steps = upsampling_steps(network.config, resolution)
-    split_predictions = predict_split(network, data_root, split, steps, max_scenes,
-                                      decoder_dtype(model.precision, model.device))
+    split_predictions = predict_split(network, data_root, split, steps, max_scenes, model.decoder_dtype)
     metrics = assemble_metrics(data_root, *split_predictions, ap_mode)
     metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights),
                    resolution=network.config.shape.mesh_resolution0 * 2**steps, precision=model.precision)

@@ -187,8 +187,9 @@ class OccupancyDecoder(nn.Module):
         code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
         tensors: s{i}, t{i} (B, F) the first CBN of block i; w{i} (B, F, F), b{i} (B, F) its
         folded first linear layer (x @ w.T + b, w laid out as nn.Linear's); u{i} (B, F, F) its
-        second linear layer, shared by all objects (x @ u); s_out, t_out (B, F) the last CBN. dtype: what the blocks compute in
-        (bfloat16: see `rfdnet.model.precision`); the folding itself runs in float32.
+        second linear layer, one (F, F) view shared by all objects (x @ u); s_out, t_out (B, F) the
+        last CBN. dtype: what the blocks compute in (bfloat16: see `rfdnet.model.precision`); the
+        folding itself runs in float32.
         """
         if z is None:
             z = code.new_zeros(code.shape[0], self.latent_dim)
@@ -200,7 +201,7 @@ class OccupancyDecoder(nn.Module):
             folded[f"s{i}"], folded[f"t{i}"] = s0, t0 + s0 * stream_bias
             folded[f"w{i}"] = block.fc0.weight.unsqueeze(0) * s1.unsqueeze(2)
             folded[f"b{i}"] = block.fc0.bias * s1 + t1
-            folded[f"u{i}"] = block.fc1.weight.t().expand(code.shape[0], -1, -1)
+            folded[f"u{i}"] = block.fc1.weight.t().to(dtype).expand(code.shape[0], -1, -1)
             stream_bias = stream_bias + block.fc1.bias
         s_out, t_out = self.cbn_out.fold(code)
         folded["s_out"], folded["t_out"] = s_out, t_out + s_out * stream_bias
