@@ -29,6 +29,8 @@ from rfdnet.ops import (
     interpolation_weights,
     linear_relu,
     linear_relu_reference,
+    scale_shift_relu,
+    scale_shift_relu_reference,
     three_interpolate,
     three_interpolate_reference,
     three_nn,
@@ -151,6 +153,11 @@ def main() -> None:
         rows.append((f"linear_relu {name} (8192, 128) x (128, 128)", "oneDNN fused bias + ReLU",
                      median_ms(lambda: linear_relu(x, weight, bias), 20),
                      median_ms(lambda: linear_relu_reference(x, weight, bias), 20), f"max diff {diff:.1e}"))
+        scale, shift = bias, torch.randn(128, generator=generator).to(dtype)
+        diff = (scale_shift_relu(x, scale, shift).float() - scale_shift_relu_reference(x, scale, shift).float()).abs().max()
+        fast = "oneDNN product with diag(scale)" if dtype == torch.bfloat16 else "the reference"
+        rows.append((f"scale_shift_relu {name} (8192, 128)", fast, median_ms(lambda: scale_shift_relu(x, scale, shift), 20),
+                     median_ms(lambda: scale_shift_relu_reference(x, scale, shift), 20), f"max diff {diff:.1e}"))
 
     text = "\n".join(
         [

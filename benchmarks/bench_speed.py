@@ -9,6 +9,10 @@ network, meshes, everything of one prediction. Detector time is the detector's f
 mesh time is the rest of `predict` (3D NMS, shape codes, MISE, marching cubes, placement). Each
 decoder precision of --precisions is measured (`auto`, the default of `predict`, is bf16 on CPUs
 with AMX and fp32 elsewhere).
+
+Mesh time grows with the number of objects, so a second table times ROOMS further rooms of 4 to
+15 ground-truth objects at 80K points with the default precision, and a least-squares line
+seconds = a + b * objects judges the issue's targets at 10 objects.
 Run it on a quiet machine: other jobs inflate the times.
 """
 
@@ -35,6 +39,7 @@ from rfdnet.model.precision import PRECISIONS
 from rfdnet.weights import DEFAULT_WEIGHTS
 
 ROOM_SEED = 7_000_001  # not a training seed
+ROOMS = range(7_000_001, 7_000_011)  # the rooms table: these seeds give 4 to 15 ground-truth objects
 POINT_COUNTS = (20_000, 40_000, 80_000)
 RESOLUTIONS = (32, 64, 128)
 
@@ -58,15 +63,45 @@ def measure(points_file: str, weights: str, count: int, resolution: int, precisi
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
+def measure_rooms(weights: str, repeats: int) -> list[dict]:
+    """The rooms table, in this process: per room and grid, median seconds of predict at 80K points
+    (default precision) and the objects meshed."""
+    model = load_model(weights)
+    rows = []
+    for seed in ROOMS:
+        scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=max(POINT_COUNTS)),
+                                     ProceduralSource())
+        for resolution in RESOLUTIONS[1:]:
+            objects = []
+
+            def predict() -> None:
+                objects[:] = model.predict(scene.points, resolution=resolution, max_points=max(POINT_COUNTS))
+
+            seconds = median_seconds(predict, repeats)
+            rows.append({"seed": seed, "ground_truth": scene.num_objects, "resolution": resolution,
+                         "precision": model.precision, "objects": len(objects), "total_s": seconds})
+    return rows
+
+
+def fit_line(rows: list[dict]) -> tuple[float, float]:
+    """Least squares seconds = a + b * objects -> (a, b)."""
+    b, a = np.polyfit([r["objects"] for r in rows], [r["total_s"] for r in rows], 1)
+    return float(a), float(b)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--precisions", default="fp32,auto", help="comma-separated decoder precisions")
     parser.add_argument("--report", default="docs/results/speed.md")
+    parser.add_argument("--rooms", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--one", nargs=4, metavar=("POINTS_FILE", "COUNT", "RESOLUTION", "PRECISION"),
                         help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.rooms:
+        print(json.dumps(measure_rooms(args.weights, args.repeats)))
+        return
     if args.one:
         print(json.dumps(measure(args.one[0], args.weights, int(args.one[1]), int(args.one[2]), args.one[3],
                                  args.repeats)))
@@ -93,6 +128,11 @@ def main() -> None:
                     )
                     rows.append(json.loads(result.stdout.strip().splitlines()[-1]))
                     print(rows[-1], flush=True)
+        result = subprocess.run([sys.executable, __file__, "--weights", args.weights, "--repeats", str(args.repeats),
+                                 "--rooms"], check=True, capture_output=True, text=True)
+        rooms = json.loads(result.stdout.strip().splitlines()[-1])
+        for room in rooms:
+            print(room, flush=True)
 
     lines = [
         "# Inference speed and memory (CPU)",
@@ -118,14 +158,39 @@ def main() -> None:
         lines.append(f"| {r['precision']} ({r['requested']}) | {r['points']:,} | {r['resolution']}³ | "
                      f"{r['detector_s']:.3f} | {r['mesh_s']:.3f} | {r['total_s']:.3f} | {r['objects']} | "
                      f"{r['peak_rss_mb']:.0f} |")
+    lines += [
+        "",
+        f"## Rooms of {min(r['ground_truth'] for r in rooms)} to {max(r['ground_truth'] for r in rooms)} objects",
+        "",
+        f"{len(ROOMS)} synthetic rooms (seeds {ROOMS[0]}-{ROOMS[-1]}), each scanned at 80K points and fed whole, "
+        f"decoder {rooms[0]['precision']} (the default, `auto`); median of {args.repeats} runs of `predict`, "
+        "the first room after a warm-up. Objects: those meshed (detections scoring above "
+        f"{DEFAULT_SCORE_THRESHOLD}), which is what the time follows.",
+        "",
+        "| room seed | ground-truth objects | objects meshed | 64³ s per scene | 128³ s per scene |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    by_resolution = {res: [r for r in rooms if r["resolution"] == res] for res in RESOLUTIONS[1:]}
+    for r64, r128 in zip(by_resolution[64], by_resolution[128]):
+        lines.append(f"| {r64['seed']} | {r64['ground_truth']} | {r64['objects']} | {r64['total_s']:.2f} | "
+                     f"{r128['total_s']:.2f} |")
+    fits = {res: fit_line(by_resolution[res]) for res in by_resolution}
+    lines += [""] + [f"- {res}³: seconds = {a:.3f} + {b:.3f} x objects (least squares over the {len(ROOMS)} rooms)."
+                     for res, (a, b) in fits.items()]
+
     lines += ["", "Targets of the product issue, at 80K points:"]
     for precision in precisions:
         for resolution, limit in ((64, 1.0), (128, 3.0)):
             row = next(r for r in rows if r["points"] == max(POINT_COUNTS) and r["resolution"] == resolution
                        and r["requested"] == precision)
             verdict = "met" if row["total_s"] <= limit else "not met"
-            lines.append(f"- {row['precision']} ({precision}), {resolution}³: {row['total_s']:.2f} s per scene "
-                         f"against <= {limit} s: {verdict}.")
+            lines.append(f"- {row['precision']} ({precision}), {resolution}³, room {ROOM_SEED} ({row['objects']} "
+                         f"objects): {row['total_s']:.2f} s per scene against <= {limit} s: {verdict}.")
+    for resolution, limit in ((64, 1.0), (128, 3.0)):
+        a, b = fits[resolution]
+        at_ten = a + 10 * b
+        lines.append(f"- {rooms[0]['precision']} (auto), {resolution}³, 10 objects by the rooms line: {at_ten:.2f} s "
+                     f"per scene against <= {limit} s: {'met' if at_ten <= limit else 'not met'}.")
     peak = max(r["peak_rss_mb"] for r in rows)
     lines.append(f"- Peak RSS: {peak:.0f} MB at most against <= 1500 MB: {'met' if peak <= 1500 else 'not met'}.")
     write_text(args.report, "\n".join(lines) + "\n")

@@ -52,6 +52,21 @@ def test_extracted_sphere_has_the_right_volume():
     assert np.allclose(meshes[0].centroid, [0.05, -0.03, 0.02], atol=5e-3)
 
 
+def test_marching_cubes_on_surface_cells_only_gives_the_full_mesh():
+    """grid_to_mesh masks marching cubes to the cells the surface crosses; nothing may change."""
+    from skimage.measure import marching_cubes
+
+    values, _ = dense_grid(_box_and_bar, num_objects=1, resolution=64)
+    noisy = values[0].numpy() + np.random.default_rng(0).normal(0, 2.0, values.shape[1:]).astype(np.float32)
+    for grid in (values[0].numpy(), noisy):  # noise: many small surfaces, cells crossed at every angle
+        mesh = grid_to_mesh(grid)
+        padded = np.pad(grid, 1, constant_values=-1e3)
+        verts, faces, _, _ = marching_cubes(padded, level=0.0)
+        assert len(mesh.faces) == len(faces) > 0
+        np.testing.assert_array_equal(mesh.faces, faces[:, ::-1])
+        np.testing.assert_allclose(mesh.vertices, (verts - 1) * (1.1 / 64) - 0.55, atol=1e-6)
+
+
 def test_empty_field_gives_empty_mesh():
     meshes, _ = extract_meshes(lambda p, o: torch.full((len(p),), -3.0), num_objects=1)
     assert meshes[0].is_empty

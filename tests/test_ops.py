@@ -14,6 +14,8 @@ from rfdnet.ops import (
     interpolation_weights,
     linear_relu,
     linear_relu_reference,
+    scale_shift_relu,
+    scale_shift_relu_reference,
     three_interpolate,
     three_interpolate_reference,
     three_nn,
@@ -215,4 +217,19 @@ def test_linear_relu_matches_reference(dtype):
     assert out.dtype == dtype and out.shape == (300, 40)
     assert (out >= 0).all() and (out == 0).any()
     tolerance = 1e-5 if dtype == torch.float32 else 2e-2
+    torch.testing.assert_close(out.float(), reference.float(), atol=tolerance * reference.abs().max().item(), rtol=0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_scale_shift_relu_matches_reference(dtype):
+    gen = torch.Generator().manual_seed(0)
+    x, scale, shift = torch.randn(300, 40, generator=gen), torch.randn(40, generator=gen), torch.randn(40, generator=gen)
+    scale[0] = 0.0  # a channel the batch norm switches off
+    x, scale, shift = x.to(dtype), scale.to(dtype), shift.to(dtype)
+    out = scale_shift_relu(x, scale, shift)
+    reference = scale_shift_relu_reference(x, scale, shift)
+    assert out.dtype == dtype and out.shape == (300, 40)
+    assert (out >= 0).all() and (out == 0).any()
+    torch.testing.assert_close(out[:, 0], shift[0].relu().expand(300))
+    tolerance = 1e-6 if dtype == torch.float32 else 1e-2
     torch.testing.assert_close(out.float(), reference.float(), atol=tolerance * reference.abs().max().item(), rtol=0)

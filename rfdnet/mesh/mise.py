@@ -117,6 +117,25 @@ def mise_grid(
     return values, queries
 
 
+def _surface_cells(inside: np.ndarray) -> np.ndarray:
+    """marching_cubes' mask of the cells the surface crosses: (n, n, n) bool grid -> (n, n, n) bool,
+    True at the far corner (largest indices) of each cell whose corners disagree, the corner
+    skimage reads a cell's mask at.
+
+    Skipping the other cells leaves the mesh unchanged and makes marching cubes about 3x faster
+    at 128^3: a surface crosses a few percent of the cells.
+    """
+    any_in, all_in = inside, inside
+    for axis in range(3):
+        lo, hi = [slice(None)] * 3, [slice(None)] * 3
+        lo[axis], hi[axis] = slice(None, -1), slice(1, None)
+        any_in = any_in[tuple(lo)] | any_in[tuple(hi)]
+        all_in = all_in[tuple(lo)] & all_in[tuple(hi)]
+    mask = np.zeros_like(inside)
+    mask[1:, 1:, 1:] = any_in & ~all_in
+    return mask
+
+
 def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> trimesh.Trimesh:
     """Marching cubes on one logit grid (R+1, R+1, R+1) over [-0.55, 0.55]^3 -> canonical mesh.
 
@@ -132,7 +151,7 @@ def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> t
     # Lewiner's marching cubes shares vertices between cells, so its mesh is watertight as it comes.
     # Merging coincident vertices (trimesh's process) collapsed its rare zero-area triangles into
     # open edges.
-    verts, faces, _, _ = marching_cubes(padded, level=level)
+    verts, faces, _, _ = marching_cubes(padded, level=level, mask=_surface_cells(padded > level))
     verts = (verts - 1) * (2 * QUERY_BOUND / resolution) - QUERY_BOUND
     # skimage orients faces for increasing values outward; occupancy grows inward, so flip.
     return trimesh.Trimesh(verts, faces[:, ::-1], process=False)

@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from rfdnet.ops.linear import linear_relu
+from rfdnet.ops.linear import linear_relu, scale_shift_relu
 
 
 QUERY_CHUNK = 8192
@@ -182,7 +182,7 @@ class OccupancyDecoder(nn.Module):
         block merges into the block's first linear layer (its weight scaled column-wise), and the
         biases that the residual stream accumulates (fc_p, z's contribution, each fc1) move into
         the shifts of the CBNs that read the stream. The stream then carries no bias, and a block
-        costs two matrix products and three element-wise passes.
+        costs two matrix products and one scale-shift-ReLU.
 
         code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
         tensors: s{i}, t{i} (B, F) the first CBN of block i; w{i} (B, F, F), b{i} (B, F) its
@@ -236,10 +236,10 @@ class OccupancyDecoder(nn.Module):
         # The residual stream, its biases folded into the shifts.
         net = (points @ self.fc_p.weight.t()).to(c["w0"].dtype)
         for i in range(len(self.blocks)):
-            h = torch.addcmul(c[f"t{i}"], net, c[f"s{i}"]).relu_()
+            h = scale_shift_relu(net, c[f"s{i}"], c[f"t{i}"])
             h = linear_relu(h, c[f"w{i}"], c[f"b{i}"])
             net.addmm_(h, c[f"u{i}"])
-        net = torch.addcmul(c["t_out"], net, c["s_out"]).relu_()
+        net = scale_shift_relu(net, c["s_out"], c["t_out"])
         return self.fc_out(net.float()).squeeze(-1)
 
 

@@ -1,4 +1,4 @@
-"""PointNet++ point ops and the decoder's fused linear layer: a fast CPU path beside a plain-torch
+"""PointNet++ point ops and the decoder's fused layers: a fast CPU path beside a plain-torch
 reference for each (any device)."""
 
 from rfdnet.ops.ball_query import ball_query, ball_query_reference
@@ -10,7 +10,7 @@ from rfdnet.ops.interpolate import (
     three_nn,
     three_nn_reference,
 )
-from rfdnet.ops.linear import linear_relu, linear_relu_reference
+from rfdnet.ops.linear import linear_relu, linear_relu_reference, scale_shift_relu, scale_shift_relu_reference
 from rfdnet.ops.sampling import furthest_point_sample, furthest_point_sample_reference
 
 __all__ = [
@@ -25,6 +25,8 @@ __all__ = [
     "interpolation_weights",
     "linear_relu",
     "linear_relu_reference",
+    "scale_shift_relu",
+    "scale_shift_relu_reference",
     "three_interpolate",
     "three_interpolate_reference",
     "three_nn",

@@ -1,4 +1,5 @@
-"""The occupancy decoder's fused linear layer: relu(x @ weight.T + bias) in one pass over x."""
+"""The occupancy decoder's fused layers: relu(x @ weight.T + bias) and relu(x * scale + shift), each in
+one pass over x."""
 
 from __future__ import annotations
 
@@ -29,3 +30,25 @@ def linear_relu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
 def linear_relu_reference(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """Plain torch, any device; the oracle for `linear_relu`."""
     return torch.addmm(bias, x, weight.t()).relu_()
+
+
+def scale_shift_relu(x: Tensor, scale: Tensor, shift: Tensor) -> Tensor:
+    """relu(x * scale + shift) per channel without autograd (an eval-mode batch norm and its ReLU).
+    x: (T, C), scale and shift: (C,) -> (T, C), in x's dtype.
+
+    bfloat16 on CPU: the fused linear above with diag(scale) as its weight. torch's element-wise
+    kernels convert bfloat16 to float32 and back in each of the two passes, so one oneDNN product
+    with a (C, C) diagonal is faster: on (8192, 128), one thread, 1.7x (docs/results/ops.md).
+    Other dtypes and devices: the reference.
+    """
+    if x.dtype == torch.bfloat16 and _ONEDNN_LINEAR is not None and x.device.type == "cpu":
+        try:
+            return _ONEDNN_LINEAR(x, torch.diag(scale), shift, "relu", [], "")
+        except RuntimeError:
+            pass
+    return scale_shift_relu_reference(x, scale, shift)
+
+
+def scale_shift_relu_reference(x: Tensor, scale: Tensor, shift: Tensor) -> Tensor:
+    """Plain torch, any device; the oracle for `scale_shift_relu`."""
+    return torch.addcmul(shift, x, scale).relu_()
