@@ -167,7 +167,7 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
     from rfdnet.weights import export_checkpoint
 
     check_output_file(args.out, args.force)
-    stages = export_checkpoint(args.checkpoint, args.out)
+    stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -246,6 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export-weights", help="turn a training checkpoint into a weights file (.safetensors)")
     p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`")
     p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
+    p.add_argument("--mesh-threshold", type=float, default=None, metavar="T",
+                   help="occupancy iso-level of the meshes, in (0, 1) (default: the checkpoint config's; "
+                        "benchmarks/choose_mesh_threshold.py picks one on validation)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

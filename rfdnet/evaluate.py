@@ -172,7 +172,35 @@ def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict]
     with matched objects, matched, total).
     """
     rng = np.random.default_rng(0)
-    rows, total = [], 0
+    rows = []
+    pairs, total = matched_reconstructions(predictions, truths)
+    for class_id, canonical, box, shape_id in pairs:
+        gt_mesh = load_shape_mesh(data_root, shape_id)
+        # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
+        # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
+        gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
+        metrics = reconstruction_metrics(canonical, gt_mesh, box[3:6], gt_surface, rng, SURFACE_SAMPLES)
+        metrics["fscore"] = metrics["fscore@0.01"]
+        samples = load_shape(data_root, shape_id)
+        metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
+        rows.append((class_id, metrics))
+    if not rows:
+        return {key: None for key in RECONSTRUCTION_KEYS}, {}, 0, total
+    per_class = {}
+    for class_id in sorted({c for c, _ in rows}):
+        of_class = [m for c, m in rows if c == class_id]
+        per_class[CLASS_NAMES[class_id]] = {"objects": len(of_class), **{
+            key: float(np.mean([m[key] for m in of_class])) for key in PER_CLASS_KEYS}}
+    return ({key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class, len(rows),
+            total)
+
+
+def matched_reconstructions(predictions: list[dict], truths: list[dict]
+                            ) -> tuple[list[tuple[int, trimesh.Trimesh, np.ndarray, str]], int]:
+    """The reconstruction matching (RECONSTRUCTION_RULE): -> ([(class id, the detection's mesh in
+    its box's canonical frame, the GT box (7,), the GT shape id)] over matched GT objects, number
+    of GT objects)."""
+    pairs, total = [], 0
     for pred, gt in zip(predictions, truths):
         total += len(gt["boxes"])
         if len(pred["boxes"]) == 0 or len(gt["boxes"]) == 0:
@@ -183,25 +211,8 @@ def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict]
             if len(candidates) == 0:
                 continue
             best = candidates[np.argmax(pred["scores"][candidates])]
-            canonical = _canonical_mesh(pred["meshes"][best], pred["boxes"][best])
-            gt_mesh = load_shape_mesh(data_root, shape_id)
-            # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
-            # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
-            gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
-            metrics = reconstruction_metrics(canonical, gt_mesh, box[3:6], gt_surface, rng, SURFACE_SAMPLES)
-            metrics["fscore"] = metrics["fscore@0.01"]
-            samples = load_shape(data_root, shape_id)
-            metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
-            rows.append((int(class_id), metrics))
-    if not rows:
-        return {key: None for key in RECONSTRUCTION_KEYS}, {}, 0, total
-    per_class = {}
-    for class_id in sorted({c for c, _ in rows}):
-        of_class = [m for c, m in rows if c == class_id]
-        per_class[CLASS_NAMES[class_id]] = {"objects": len(of_class), **{
-            key: float(np.mean([m[key] for m in of_class])) for key in PER_CLASS_KEYS}}
-    return ({key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class, len(rows),
-            total)
+            pairs.append((int(class_id), _canonical_mesh(pred["meshes"][best], pred["boxes"][best]), box, shape_id))
+    return pairs, total
 
 
 def _canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:

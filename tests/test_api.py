@@ -141,6 +141,17 @@ def test_export_weights_command(tmp_path, capsys):
     capsys.readouterr()
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path), "--force"]) == 2
     assert "is a folder" in capsys.readouterr().err
+    # A mesh threshold chosen on validation goes into the weights' config.
+    assert read_metadata(tmp_path / "w.safetensors")["config"]["shape"]["mesh_threshold"] == 0.5
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "t.safetensors"),
+                 "--mesh-threshold", "0.7"]) == 0
+    capsys.readouterr()
+    assert read_metadata(tmp_path / "t.safetensors")["config"]["shape"]["mesh_threshold"] == 0.7
+    assert load_weights(tmp_path / "t.safetensors").config.shape.mesh_threshold == 0.7
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
+                 "--mesh-threshold", "1.5"]) == 2
+    assert "mesh threshold must lie in (0, 1)" in capsys.readouterr().err
+    assert not (tmp_path / "u.safetensors").exists()
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
     err = capsys.readouterr().err

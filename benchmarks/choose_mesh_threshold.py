@@ -1,0 +1,94 @@
+"""The mesh threshold on a validation split: reconstruction IoU at 32³ per threshold.
+
+    python benchmarks/choose_mesh_threshold.py --weights W --data DIR [--split val] [--max-scenes 20]
+        [--resolution 64] [--thresholds 0.4,0.5,0.6,0.7,0.8] [--out docs/results/mesh_threshold.md]
+
+The occupancy decoder is trained on balanced queries (half inside, half outside, paper Appendix
+A.3), while a table or a chair fills a tenth of its box: where the decoder is unsure, the 0.5
+level of such a field lies outside the object, so thin furniture comes out thick. Occupancy
+Networks choose the iso-level on validation data; this does the same, on the split's scenes with
+the weights' detector and shape branch, and picks the threshold of the best mean IoU at 32³ over
+the matched objects (the reconstruction rule of `rfdnet evaluate`). The meshes are those of
+`predict` (detections scoring above 0.5), which is where the matched ones come from; completion
+mAP, which meshes every detection down to a score of 0.05, is left to `rfdnet evaluate`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from rfdnet.api import Predictor, load_model
+from rfdnet.classes import CLASS_NAMES
+from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.eval.reconstruction import voxel_iou
+from rfdnet.evaluate import ground_truth, matched_reconstructions
+from rfdnet.fileio import write_text
+
+
+def score_threshold(model: Predictor, data: str, scene_ids: list[str], resolution: int, threshold: float) -> dict:
+    """Meshes of the scenes at one mesh threshold -> {"iou_32", "per_class", "matched"}."""
+    model.network.config.shape.mesh_threshold = threshold
+    predictions, truths = [], []
+    for scene_id in scene_ids:
+        scene = load_scene(scene_path(data, scene_id))
+        objects = [o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None]
+        predictions.append({"boxes": np.array([o.box for o in objects]).reshape(-1, 7),
+                            "classes": np.array([o.class_id for o in objects], dtype=np.int64),
+                            "scores": np.array([o.score for o in objects]), "meshes": [o.mesh for o in objects]})
+        truths.append(ground_truth(data, scene))
+    pairs, _ = matched_reconstructions(predictions, truths)
+    ious = [(class_id, voxel_iou(mesh, load_shape_mesh(data, shape_id), 32)) for class_id, mesh, _, shape_id in pairs]
+    per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in sorted({k for k, _ in ious})}
+    return {"iou_32": float(np.mean([v for _, v in ious])), "per_class": per_class, "matched": len(ious)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", required=True)
+    parser.add_argument("--data", required=True)
+    parser.add_argument("--split", default="val")
+    parser.add_argument("--max-scenes", type=int, default=20)
+    parser.add_argument("--resolution", type=int, default=64)
+    parser.add_argument("--thresholds", default="0.4,0.5,0.6,0.7,0.8")
+    parser.add_argument("--out", default="docs/results/mesh_threshold.md")
+    args = parser.parse_args()
+    thresholds = [float(t) for t in args.thresholds.split(",")]
+    model = load_model(args.weights)
+    scene_ids = read_split(args.data, args.split)[:args.max_scenes]
+    start = time.perf_counter()
+    results = {}
+    for threshold in thresholds:
+        results[threshold] = score_threshold(model, args.data, scene_ids, args.resolution, threshold)
+        print(threshold, results[threshold], flush=True)
+    best = max(thresholds, key=lambda t: results[t]["iou_32"])
+    classes = sorted({name for r in results.values() for name in r["per_class"]}, key=CLASS_NAMES.index)
+    lines = [
+        "# The mesh threshold, chosen on validation",
+        "",
+        f"`python benchmarks/choose_mesh_threshold.py --weights {args.weights} --data {args.data} --split {args.split} "
+        f"--max-scenes {args.max_scenes} --resolution {args.resolution} --thresholds {args.thresholds}` "
+        f"({time.perf_counter() - start:.0f} s, decoder {model.precision}).",
+        "",
+        f"The first {len(scene_ids)} scenes of the {args.split} split, meshes at {args.resolution}³ of the "
+        "detections scoring above 0.5 (`predict`). IoU at 32³: mean over the ground-truth objects matched by a "
+        "same-class detection at box IoU >= 0.5 (the reconstruction rule of `rfdnet evaluate`), in the "
+        "canonical frame; per class to the right.",
+        "",
+        "| threshold | IoU 32³ | matched | " + " | ".join(classes) + " |",
+        "|---:|---:|---:|" + "---:|" * len(classes),
+    ]
+    for t in thresholds:
+        r = results[t]
+        cells = " | ".join(f"{r['per_class'][c]:.3f}" if c in r["per_class"] else "" for c in classes)
+        mark = " (chosen)" if t == best else ""
+        lines.append(f"| {t}{mark} | {r['iou_32']:.3f} | {r['matched']} | {cells} |")
+    lines += ["", f"Chosen: {best}, the best IoU at 32³."]
+    write_text(args.out, "\n".join(lines) + "\n")
+    print(f"chosen {best}; wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
