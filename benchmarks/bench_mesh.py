@@ -13,6 +13,7 @@ far apart the two meshes are.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import time
@@ -31,9 +32,10 @@ from rfdnet.weights import load_weights
 
 SURFACE_SAMPLES = 20_000
 
-def grid_ious(a: torch.Tensor, b: torch.Tensor) -> list[float]:
-    """Per object, IoU of the occupied points (logit > 0, p > 0.5) of two (n, R+1, R+1, R+1) grids."""
-    a, b = a.flatten(1) > 0, b.flatten(1) > 0
+def grid_ious(a: torch.Tensor, b: torch.Tensor, threshold: float) -> list[float]:
+    """Per object, IoU of the occupied points (p > threshold) of two (n, R+1, R+1, R+1) logit grids."""
+    level = math.log(threshold / (1 - threshold))
+    a, b = a.flatten(1) > level, b.flatten(1) > level
     inter, union = (a & b).sum(1).float(), (a | b).sum(1).float()
     return [float(i / u) for i, u in zip(inter, union) if u > 0]
 
@@ -82,8 +84,8 @@ def main() -> None:
     def extract(fn, n: int, steps: int):
         """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
         def run():
-            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps)
-            return grid, queries, [grid_to_mesh(v) for v in grid.numpy()]
+            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps, sc.mesh_threshold)
+            return grid, queries, [grid_to_mesh(v, sc.mesh_threshold) for v in grid.numpy()]
         return timed(run)
 
     rows, low_rows = [], []
@@ -95,12 +97,12 @@ def main() -> None:
             (mise, queries, meshes), seconds = extract(field, n, steps)
             mise_s, mise_q = mise_s + seconds, mise_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
-            _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
+            _, mc_seconds = timed(lambda: [grid_to_mesh(v, sc.mesh_threshold) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
-            ious += grid_ious(mise, grid)
+            ious += grid_ious(mise, grid, sc.mesh_threshold)
             (low, _, low_meshes), seconds = extract(low_field, n, steps)
             low_s += seconds
-            low_ious += grid_ious(low, mise)
+            low_ious += grid_ious(low, mise, sc.mesh_threshold)
             gaps += [surface_gap(a, b) for a, b in zip(low_meshes, meshes)]
             floors += [surface_gap(b, b) for b in meshes]
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
@@ -121,8 +123,9 @@ def main() -> None:
         "",
         f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
         f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
-        f"{sc.decoder_blocks} CBN blocks, folded eval path). Seconds include marching cubes. IoU: the occupied "
-        "points (p > 0.5) of the MISE grid against those of the dense grid, per object.",
+        f"{sc.decoder_blocks} CBN blocks, folded eval path), at the weights' mesh threshold {sc.mesh_threshold}. "
+        "Seconds include marching cubes. IoU: the occupied "
+        f"points (p > {sc.mesh_threshold}) of the MISE grid against those of the dense grid, per object.",
         "",
         "| grid | MISE s / object | MISE queries / object | dense s / object | dense queries / object "
         "| fewer queries | IoU mean | IoU min |",

@@ -27,3 +27,4 @@ shape:
   encoder_hidden: 128                    # paper 256
   decoder_width: 128                     # paper 256
   num_queries: 1024                      # paper 2048 (half inside, half outside)
+  mesh_threshold: 0.6                    # paper 0.5; chosen on validation (docs/results/mesh_threshold.md)
