@@ -13,7 +13,6 @@ far apart the two meshes are.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import platform
 import time
@@ -23,6 +22,7 @@ import torch
 from scipy.spatial import cKDTree
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
+from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.shape_sampling import QUERY_BOUND
 from rfdnet.fileio import write_text
@@ -32,10 +32,10 @@ from rfdnet.weights import load_weights
 
 SURFACE_SAMPLES = 20_000
 
-def grid_ious(a: torch.Tensor, b: torch.Tensor, threshold: float) -> list[float]:
-    """Per object, IoU of the occupied points (p > threshold) of two (n, R+1, R+1, R+1) logit grids."""
-    level = math.log(threshold / (1 - threshold))
-    a, b = a.flatten(1) > level, b.flatten(1) > level
+def grid_ious(a: torch.Tensor, b: torch.Tensor) -> list[float]:
+    """Per object, IoU of the occupied points (logit > 0: above the object's iso-level, the fields
+    being shifted by it) of two (n, R+1, R+1, R+1) grids."""
+    a, b = a.flatten(1) > 0, b.flatten(1) > 0
     inter, union = (a & b).sum(1).float(), (a | b).sum(1).float()
     return [float(i / u) for i, u in zip(inter, union) if u > 0]
 
@@ -73,10 +73,12 @@ def main() -> None:
         proposals = postprocess(out, nms_iou=network.config.detector.nms_iou, per_class=False,
                                 score_threshold=DEFAULT_SCORE_THRESHOLD)[0]["proposals"]
         if len(proposals):
+            # As reconstruct does: each object's iso-level (that of its class) moved to logit 0.
+            levels = network.mesh_levels(out["sem_cls_scores"][0], proposals)
             for dtype, group in ((torch.float32, fields), (torch.bfloat16, low_fields)):
                 _, field = network.occupancy_fields(points, decode_boxes(out), out["proposal_features"], proposals,
                                                     dtype)
-                group.append((field, len(proposals)))
+                group.append((lambda p, o, field=field, levels=levels: field(p, o) - levels[o], len(proposals)))
     objects = sum(n for _, n in fields)
     if not objects:
         raise SystemExit("no detections above the score threshold in these scenes")
@@ -84,8 +86,8 @@ def main() -> None:
     def extract(fn, n: int, steps: int):
         """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
         def run():
-            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps, sc.mesh_threshold)
-            return grid, queries, [grid_to_mesh(v, sc.mesh_threshold) for v in grid.numpy()]
+            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps)
+            return grid, queries, [grid_to_mesh(v) for v in grid.numpy()]
         return timed(run)
 
     rows, low_rows = [], []
@@ -97,12 +99,12 @@ def main() -> None:
             (mise, queries, meshes), seconds = extract(field, n, steps)
             mise_s, mise_q = mise_s + seconds, mise_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
-            _, mc_seconds = timed(lambda: [grid_to_mesh(v, sc.mesh_threshold) for v in grid.numpy()])
+            _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
-            ious += grid_ious(mise, grid, sc.mesh_threshold)
+            ious += grid_ious(mise, grid)
             (low, _, low_meshes), seconds = extract(low_field, n, steps)
             low_s += seconds
-            low_ious += grid_ious(low, mise, sc.mesh_threshold)
+            low_ious += grid_ious(low, mise)
             gaps += [surface_gap(a, b) for a, b in zip(low_meshes, meshes)]
             floors += [surface_gap(b, b) for b in meshes]
         rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
@@ -123,9 +125,10 @@ def main() -> None:
         "",
         f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
         f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
-        f"{sc.decoder_blocks} CBN blocks, folded eval path), at the weights' mesh threshold {sc.mesh_threshold}. "
-        "Seconds include marching cubes. IoU: the occupied "
-        f"points (p > {sc.mesh_threshold}) of the MISE grid against those of the dense grid, per object.",
+        f"{sc.decoder_blocks} CBN blocks, folded eval path), each at the weights' iso-level of its class "
+        f"({', '.join(f'{n} {t}' for n, t in zip(CLASS_NAMES, sc.class_thresholds()))}). "
+        "Seconds include marching cubes. IoU: the occupied points (above the level) of the MISE grid against "
+        "those of the dense grid, per object.",
         "",
         "| grid | MISE s / object | MISE queries / object | dense s / object | dense queries / object "
         "| fewer queries | IoU mean | IoU min |",

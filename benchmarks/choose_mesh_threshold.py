@@ -1,4 +1,4 @@
-"""The mesh threshold on a validation split: reconstruction IoU at 32³ per threshold.
+"""The mesh threshold on a validation split: reconstruction IoU at 32³ per threshold and class.
 
     python benchmarks/choose_mesh_threshold.py --weights W --data DIR [--split val] [--max-scenes 20]
         [--resolution 64] [--thresholds 0.4,0.5,0.6,0.7,0.8] [--out docs/results/mesh_threshold.md]
@@ -8,7 +8,8 @@ A.3), while a table or a chair fills a tenth of its box: where the decoder is un
 level of such a field lies outside the object, so thin furniture comes out thick. Occupancy
 Networks choose the iso-level on validation data; this does the same, on the split's scenes with
 the weights' detector and shape branch, and picks the threshold of the best mean IoU at 32³ over
-the matched objects (the reconstruction rule of `rfdnet evaluate`). The meshes are those of
+the matched objects (the reconstruction rule of `rfdnet evaluate`), and per class the threshold of
+that class's best mean (ShapeConfig.mesh_class_thresholds). The meshes are those of
 `predict` (detections scoring above 0.5), which is where the matched ones come from; completion
 mAP, which meshes every detection down to a score of 0.05, is left to `rfdnet evaluate`.
 """
@@ -16,6 +17,7 @@ mAP, which meshes every detection down to a score of 0.05, is left to `rfdnet ev
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -30,7 +32,9 @@ from rfdnet.fileio import write_text
 
 def score_threshold(model: Predictor, data: str, scene_ids: list[str], resolution: int, threshold: float) -> dict:
     """Meshes of the scenes at one mesh threshold -> {"iou_32", "per_class", "matched"}."""
-    model.network.config.shape.mesh_threshold = threshold
+    # One level for every class, whatever levels the weights carry.
+    model.network.config.shape = dataclasses.replace(model.network.config.shape, mesh_threshold=threshold,
+                                                     mesh_class_thresholds=())
     predictions, truths = [], []
     for scene_id in scene_ids:
         scene = load_scene(scene_path(data, scene_id))
@@ -42,7 +46,9 @@ def score_threshold(model: Predictor, data: str, scene_ids: list[str], resolutio
     pairs, _ = matched_reconstructions(predictions, truths)
     ious = [(class_id, voxel_iou(mesh, load_shape_mesh(data, shape_id), 32)) for class_id, mesh, _, shape_id in pairs]
     per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in sorted({k for k, _ in ious})}
-    return {"iou_32": float(np.mean([v for _, v in ious])), "per_class": per_class, "matched": len(ious)}
+    objects = {CLASS_NAMES[c]: sum(k == c for k, _ in ious) for c in sorted({k for k, _ in ious})}
+    return {"iou_32": float(np.mean([v for _, v in ious])), "per_class": per_class, "objects": objects,
+            "matched": len(ious)}
 
 
 def main() -> None:
@@ -65,6 +71,12 @@ def main() -> None:
         print(threshold, results[threshold], flush=True)
     best = max(thresholds, key=lambda t: results[t]["iou_32"])
     classes = sorted({name for r in results.values() for name in r["per_class"]}, key=CLASS_NAMES.index)
+    # Per class, the best level where the class was matched; classes never matched take the global one.
+    per_class = [max(thresholds, key=lambda t: results[t]["per_class"][name]) if name in classes else best
+                 for name in CLASS_NAMES]
+    counts = {name: results[best]["objects"][name] for name in classes}
+    with_levels = float(np.sum([results[t]["per_class"][n] * counts[n] for n, t in zip(CLASS_NAMES, per_class)
+                                if n in counts]) / sum(counts.values()))
     lines = [
         "# The mesh threshold, chosen on validation",
         "",
@@ -77,7 +89,7 @@ def main() -> None:
         "same-class detection at box IoU >= 0.5 (the reconstruction rule of `rfdnet evaluate`), in the "
         "canonical frame; per class to the right.",
         "",
-        "| threshold | IoU 32³ | matched | " + " | ".join(classes) + " |",
+        "| threshold | IoU 32³ | matched | " + " | ".join(f"{c} ({results[best]['objects'][c]})" for c in classes) + " |",
         "|---:|---:|---:|" + "---:|" * len(classes),
     ]
     for t in thresholds:
@@ -85,9 +97,17 @@ def main() -> None:
         cells = " | ".join(f"{r['per_class'][c]:.3f}" if c in r["per_class"] else "" for c in classes)
         mark = " (chosen)" if t == best else ""
         lines.append(f"| {t}{mark} | {r['iou_32']:.3f} | {r['matched']} | {cells} |")
-    lines += ["", f"Chosen: {best}, the best IoU at 32³."]
+    lines += [
+        "",
+        f"One level for all classes: {best}, the best IoU at 32³. One level per class (its best column): "
+        + ", ".join(f"{n} {t}" for n, t in zip(CLASS_NAMES, per_class))
+        + f"; on these objects IoU at 32³ {with_levels:.3f} (chosen and scored on the same objects, so optimistic).",
+        "",
+        "As weights: `rfdnet export-weights CHECKPOINT --out W.safetensors "
+        f"--mesh-threshold {best} --class-mesh-thresholds {','.join(str(t) for t in per_class)}`.",
+    ]
     write_text(args.out, "\n".join(lines) + "\n")
-    print(f"chosen {best}; wrote {args.out}")
+    print(f"chosen {best}, per class {per_class}; wrote {args.out}")
 
 
 if __name__ == "__main__":

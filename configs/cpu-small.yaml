@@ -27,4 +27,7 @@ shape:
   encoder_hidden: 128                    # paper 256
   decoder_width: 128                     # paper 256
   num_queries: 1024                      # paper 2048 (half inside, half outside)
-  mesh_threshold: 0.6                    # paper 0.5; chosen on validation (docs/results/mesh_threshold.md)
+  # Mesh iso-levels chosen on validation (docs/results/mesh_threshold.md; the paper's: 0.5 for all):
+  # balanced training queries make thin furniture thick at 0.5.
+  mesh_threshold: 0.7
+  mesh_class_thresholds: [0.8, 0.7, 0.5, 0.6, 0.6, 0.5, 0.7, 0.6]   # table chair bookshelf sofa trash_bin cabinet display bathtub

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from rfdnet.classes import CLASS_NAMES
 from rfdnet.errors import InputError
 from rfdnet.model.precision import PRECISIONS
 
@@ -57,6 +58,13 @@ def _fractions(text: str) -> tuple[float, float, float]:
     if len(parts) != 3 or min(parts) < 0 or abs(sum(parts) - 1.0) > 1e-6:
         raise argparse.ArgumentTypeError(f"expected three fractions >= 0 that sum to 1, got {text!r}")
     return parts  # type: ignore[return-value]
+
+
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
 def _unit_float(text: str) -> float:
@@ -167,7 +175,7 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
     from rfdnet.weights import export_checkpoint
 
     check_output_file(args.out, args.force)
-    stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold)
+    stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -249,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh-threshold", type=float, default=None, metavar="T",
                    help="occupancy iso-level of the meshes, in (0, 1) (default: the checkpoint config's; "
                         "benchmarks/choose_mesh_threshold.py picks one on validation)")
+    p.add_argument("--class-mesh-thresholds", type=_float_list, default=None, metavar="T1,...,T8",
+                   help="one iso-level per class, in the order " + ",".join(CLASS_NAMES)
+                        + " (benchmarks/choose_mesh_threshold.py prints them)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import yaml
 
+from rfdnet.classes import NUM_CLASSES
 from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
 
@@ -100,6 +101,21 @@ class ShapeConfig:
     mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
     mesh_upsampling_steps: int = 2
     mesh_threshold: float = 0.5
+    # Iso-levels per class (rfdnet.classes.CLASS_NAMES order), chosen on validation data; a mesh takes
+    # the level of its proposal's most likely class. Empty: mesh_threshold for every class.
+    mesh_class_thresholds: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        levels = (self.mesh_threshold, *self.mesh_class_thresholds)
+        if not all(0.0 < t < 1.0 for t in levels):
+            raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
+        if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
+            raise InputError(f"shape: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
+                             f"got {len(self.mesh_class_thresholds)}")
+
+    def class_thresholds(self) -> tuple[float, ...]:
+        """The mesh iso-level of each class -> (NC,) floats."""
+        return self.mesh_class_thresholds or (self.mesh_threshold,) * NUM_CLASSES
 
 
 @dataclass

@@ -9,6 +9,7 @@ at its initialisation). `training` (JSON: epoch, best val mAP, source checkpoint
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -103,16 +104,16 @@ def load_weights(path: str | os.PathLike, device: str | torch.device = "cpu") ->
 
 
 def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.PathLike,
-                      mesh_threshold: float | None = None) -> list[str]:
+                      mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None
+                      ) -> list[str]:
     """Turn a training checkpoint (`last.pt` / `best.pt` of `rfdnet train`) into a weights file.
 
     A detection checkpoint holds the detector alone: it goes into RfDNet.detector and the shape
-    branch keeps its (seeded) initialisation, recorded as stages ["detection"]. mesh_threshold:
-    the occupancy iso-level the weights' meshes use, in (0, 1), when it is chosen on validation
-    data rather than the checkpoint config's. -> the stages.
+    branch keeps its (seeded) initialisation, recorded as stages ["detection"]. mesh_threshold,
+    class_thresholds: the occupancy iso-level of the weights' meshes, one for all classes or one
+    per class (ShapeConfig.mesh_class_thresholds), in (0, 1), when chosen on validation data
+    rather than taken from the checkpoint's config. -> the stages.
     """
-    if mesh_threshold is not None and not 0.0 < mesh_threshold < 1.0:
-        raise InputError(f"mesh threshold must lie in (0, 1), got {mesh_threshold}")
     checkpoint = load_checkpoint(checkpoint_path)
     try:
         config = config_from_dict(RfDNetConfig, checkpoint["config"])
@@ -123,8 +124,10 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         raise InputError(f"{checkpoint_path}: checkpoint lacks {exc}") from None
     if stage not in STAGES:
         raise InputError(f"{checkpoint_path}: unknown stage {stage!r}")
-    if mesh_threshold is not None:
-        config.shape.mesh_threshold = mesh_threshold
+    changes = {"mesh_threshold": mesh_threshold, "mesh_class_thresholds": class_thresholds}
+    changes = {key: value if key == "mesh_threshold" else tuple(value) for key, value in changes.items()
+               if value is not None}
+    config.shape = dataclasses.replace(config.shape, **changes)  # validates them
     torch.manual_seed(config.train.seed)
     model = RfDNet(config, mean_sizes)
     try:

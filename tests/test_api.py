@@ -150,7 +150,17 @@ def test_export_weights_command(tmp_path, capsys):
     assert load_weights(tmp_path / "t.safetensors").config.shape.mesh_threshold == 0.7
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--mesh-threshold", "1.5"]) == 2
-    assert "mesh threshold must lie in (0, 1)" in capsys.readouterr().err
+    assert "mesh thresholds must lie in (0, 1)" in capsys.readouterr().err
+    assert not (tmp_path / "u.safetensors").exists()
+    levels = "0.5,0.6,0.7,0.8,0.6,0.5,0.7,0.6"
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "c.safetensors"),
+                 "--class-mesh-thresholds", levels]) == 0
+    capsys.readouterr()
+    shape = load_weights(tmp_path / "c.safetensors").config.shape
+    assert shape.class_thresholds() == tuple(float(t) for t in levels.split(","))
+    assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
+                 "--class-mesh-thresholds", "0.5,0.6"]) == 2
+    assert "needs 8 entries" in capsys.readouterr().err
     assert not (tmp_path / "u.safetensors").exists()
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2

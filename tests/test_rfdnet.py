@@ -121,6 +121,16 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     # thin-legged chair as a rough blob in the right place (0.18).
     assert min(ious) > 0.1 and np.mean(ious) > 0.25, ious
 
+    # Per-class iso-levels, class by class: a lower one grows the table, a higher one shrinks the chair.
+    def volume(res, class_id):
+        return res["meshes"][np.flatnonzero(res["classes"] == class_id)[0]].volume
+
+    levels = [0.5] * len(REFERENCE_MEAN_SIZES)
+    levels[0], levels[1] = 0.2, 0.8
+    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_class_thresholds=tuple(levels)))
+    shifted = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    assert volume(shifted, 0) > 1.1 * volume(result, 0) and volume(shifted, 1) < 0.9 * volume(result, 1)
+
 
 def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one_thread):
     from rfdnet.config import DataConfig, TrainConfig

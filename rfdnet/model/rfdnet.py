@@ -138,7 +138,8 @@ class RfDNet(nn.Module):
         proposal (per_class) share its mesh. upsampling_steps: MISE refinements of the 32^3 grid
         (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
         when the caller already has them. decoder_dtype: what the decoder's blocks compute in
-        (`rfdnet.model.precision`).
+        (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
+        likely class (ShapeConfig.class_thresholds).
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
@@ -153,10 +154,21 @@ class RfDNet(nn.Module):
                 continue
             boxes, field = self.occupancy_fields(points[b:b + 1], all_boxes[b:b + 1],
                                                  out["proposal_features"][b:b + 1], unique, decoder_dtype)
-            meshes, _ = extract_meshes(field, len(unique), sc.mesh_resolution0, steps, sc.mesh_threshold)
+            # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
+            levels = self.mesh_levels(out["sem_cls_scores"][b], unique)
+            meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), sc.mesh_resolution0, steps)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
         return detections
+
+    def mesh_levels(self, sem_cls_scores: Tensor, proposals: np.ndarray) -> Tensor:
+        """The iso-level of each proposal's mesh as a logit: the threshold of its most likely class.
+
+        sem_cls_scores: (K, NC) of one scene; proposals: (P,) indices into K -> (P,) float32, CPU.
+        """
+        top_class = sem_cls_scores[torch.as_tensor(proposals, device=sem_cls_scores.device)].argmax(-1).cpu()
+        thresholds = torch.tensor(self.config.shape.class_thresholds(), dtype=torch.float32)[top_class]
+        return torch.log(thresholds / (1 - thresholds))
 
     @torch.no_grad()
     def occupancy_fields(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray,
