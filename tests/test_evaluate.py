@@ -55,6 +55,8 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
     assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force", "--precision", "bf16") == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["counts"]["scenes"] == 1 and metrics["precision"] == "bf16"
+    assert metrics["mesh_thresholds"] == {"table": 0.5, "chair": 0.5, "bookshelf": 0.5, "sofa": 0.5,
+                                          "trash_bin": 0.5, "cabinet": 0.5, "display": 0.5, "bathtub": 0.5}
     _check_layout(metrics)
 
 
