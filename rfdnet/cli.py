@@ -255,8 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`")
     p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
     p.add_argument("--mesh-threshold", type=float, default=None, metavar="T",
-                   help="occupancy iso-level of the meshes, in (0, 1) (default: the checkpoint config's; "
-                        "benchmarks/choose_mesh_threshold.py picks one on validation)")
+                   help="occupancy iso-level of the meshes for all classes, in (0, 1) (default: the checkpoint "
+                        "config's; alone, it replaces per-class levels; benchmarks/choose_mesh_threshold.py "
+                        "picks one on validation)")
     p.add_argument("--class-mesh-thresholds", type=_float_list, default=None, metavar="T1,...,T8",
                    help="one iso-level per class, in the order " + ",".join(CLASS_NAMES)
                         + " (benchmarks/choose_mesh_threshold.py prints them)")

@@ -112,7 +112,8 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
     branch keeps its (seeded) initialisation, recorded as stages ["detection"]. mesh_threshold,
     class_thresholds: the occupancy iso-level of the weights' meshes, one for all classes or one
     per class (ShapeConfig.mesh_class_thresholds), in (0, 1), when chosen on validation data
-    rather than taken from the checkpoint's config. -> the stages.
+    rather than taken from the checkpoint's config; mesh_threshold alone clears the config's
+    per-class levels. -> the stages.
     """
     checkpoint = load_checkpoint(checkpoint_path)
     try:
@@ -124,10 +125,11 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         raise InputError(f"{checkpoint_path}: checkpoint lacks {exc}") from None
     if stage not in STAGES:
         raise InputError(f"{checkpoint_path}: unknown stage {stage!r}")
-    changes = {"mesh_threshold": mesh_threshold, "mesh_class_thresholds": class_thresholds}
-    changes = {key: value if key == "mesh_threshold" else tuple(value) for key, value in changes.items()
-               if value is not None}
-    config.shape = dataclasses.replace(config.shape, **changes)  # validates them
+    if mesh_threshold is not None or class_thresholds is not None:
+        # A level for all classes alone replaces any per-class levels; replace() validates them.
+        config.shape = dataclasses.replace(
+            config.shape, mesh_threshold=config.shape.mesh_threshold if mesh_threshold is None else mesh_threshold,
+            mesh_class_thresholds=() if class_thresholds is None else tuple(class_thresholds))
     torch.manual_seed(config.train.seed)
     model = RfDNet(config, mean_sizes)
     try:

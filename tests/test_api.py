@@ -158,6 +158,11 @@ def test_export_weights_command(tmp_path, capsys):
     capsys.readouterr()
     shape = load_weights(tmp_path / "c.safetensors").config.shape
     assert shape.class_thresholds() == tuple(float(t) for t in levels.split(","))
+    # A level for all classes alone replaces the per-class levels of a checkpoint's config.
+    torch.save(checkpoint | {"config": config_to_dict(load_weights(tmp_path / "c.safetensors").config)},
+               tmp_path / "levels.pt")
+    assert export_checkpoint(tmp_path / "levels.pt", tmp_path / "d.safetensors", mesh_threshold=0.65)
+    assert load_weights(tmp_path / "d.safetensors").config.shape.class_thresholds() == (0.65,) * 8
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--class-mesh-thresholds", "0.5,0.6"]) == 2
     assert "needs 8 entries" in capsys.readouterr().err

@@ -122,8 +122,8 @@ def _surface_cells(inside: np.ndarray) -> np.ndarray:
     True at the far corner (largest indices) of each cell whose corners disagree, the corner
     skimage reads a cell's mask at.
 
-    Skipping the other cells leaves the mesh unchanged and makes marching cubes about 3x faster
-    at 128^3: a surface crosses a few percent of the cells.
+    Skipping the other cells leaves the mesh unchanged and made marching cubes 2x faster on an
+    analytic shape at 128^3: a surface crosses a few percent of the cells.
     """
     any_in, all_in = inside, inside
     for axis in range(3):

@@ -1,5 +1,5 @@
-"""The occupancy decoder's fused layers: relu(x @ weight.T + bias) and relu(x * scale + shift), each in
-one pass over x."""
+"""The occupancy decoder's fused layers: relu(x @ weight.T + bias) and relu(x * scale + shift), each
+one oneDNN kernel on CPUs where that pays, beside plain-torch references."""
 
 from __future__ import annotations
 
