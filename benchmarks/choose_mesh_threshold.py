@@ -21,30 +21,33 @@ import dataclasses
 import time
 
 import numpy as np
+import trimesh
 
 from rfdnet.api import Predictor, load_model
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.evaluate import ground_truth, matched_reconstructions
 from rfdnet.fileio import write_text
 
 
-def score_threshold(model: Predictor, data: str, scene_ids: list[str], resolution: int, threshold: float) -> dict:
-    """Meshes of the scenes at one mesh threshold -> {"iou_32", "per_class", "matched"}."""
+def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], gt_meshes: dict[str, trimesh.Trimesh],
+                    resolution: int, threshold: float) -> dict:
+    """Meshes of the scenes at one mesh threshold -> {"iou_32", "per_class", "objects", "matched"}.
+
+    truths: ground_truth() of each scene; gt_meshes: the canonical GT mesh of each shape id.
+    """
     # One level for every class, whatever levels the weights carry.
     model.network.config.shape = dataclasses.replace(model.network.config.shape, mesh_threshold=threshold,
                                                      mesh_class_thresholds=())
-    predictions, truths = [], []
-    for scene_id in scene_ids:
-        scene = load_scene(scene_path(data, scene_id))
+    predictions = []
+    for scene in scenes:
         objects = [o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None]
         predictions.append({"boxes": np.array([o.box for o in objects]).reshape(-1, 7),
                             "classes": np.array([o.class_id for o in objects], dtype=np.int64),
                             "scores": np.array([o.score for o in objects]), "meshes": [o.mesh for o in objects]})
-        truths.append(ground_truth(data, scene))
     pairs, _ = matched_reconstructions(predictions, truths)
-    ious = [(class_id, voxel_iou(mesh, load_shape_mesh(data, shape_id), 32)) for class_id, mesh, _, shape_id in pairs]
+    ious = [(class_id, voxel_iou(mesh, gt_meshes[shape_id], 32)) for class_id, mesh, _, shape_id in pairs]
     per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in sorted({k for k, _ in ious})}
     objects = {CLASS_NAMES[c]: sum(k == c for k, _ in ious) for c in sorted({k for k, _ in ious})}
     return {"iou_32": float(np.mean([v for _, v in ious])), "per_class": per_class, "objects": objects,
@@ -65,9 +68,13 @@ def main() -> None:
     model = load_model(args.weights)
     scene_ids = read_split(args.data, args.split)[:args.max_scenes]
     start = time.perf_counter()
+    # The scenes and their ground truth, read once for all thresholds.
+    scenes = [load_scene(scene_path(args.data, scene_id)) for scene_id in scene_ids]
+    truths = [ground_truth(args.data, scene) for scene in scenes]
+    gt_meshes = {sid: load_shape_mesh(args.data, sid) for scene in scenes for sid in scene.shape_ids}
     results = {}
     for threshold in thresholds:
-        results[threshold] = score_threshold(model, args.data, scene_ids, args.resolution, threshold)
+        results[threshold] = score_threshold(model, scenes, truths, gt_meshes, args.resolution, threshold)
         print(threshold, results[threshold], flush=True)
     best = max(thresholds, key=lambda t: results[t]["iou_32"])
     classes = sorted({name for r in results.values() for name in r["per_class"]}, key=CLASS_NAMES.index)

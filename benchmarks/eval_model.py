@@ -16,7 +16,7 @@ import time
 from rfdnet.api import load_model, upsampling_steps
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.evaluate import assemble_metrics, format_metrics, mesh_thresholds, predict_split, reconstruction_summary
+from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split, reconstruction_summary, run_fields
 from rfdnet.fileio import write_text
 
 
@@ -39,9 +39,7 @@ def main() -> None:
     reconstruction = reconstruction_summary(args.data, predictions[1], predictions[2])
     for mode in AP_MODES:
         metrics = assemble_metrics(args.data, *predictions, mode, reconstruction)
-        metrics.update(split=args.split, weights=args.weights, resolution=network.config.shape.mesh_resolution0 * 2**steps,
-                       precision=model.precision, mesh_thresholds=mesh_thresholds(network.config),
-                       network_seconds=seconds)
+        metrics.update(run_fields(model, args.split, args.weights, steps), network_seconds=seconds)
         write_text(f"{args.out_prefix}.{mode}.json", json.dumps(metrics, indent=2) + "\n")
         print(format_metrics(metrics))
     print(f"{metrics['counts']['scenes']} scenes, network and meshes {seconds:.0f} s; wrote {args.out_prefix}.*.json")

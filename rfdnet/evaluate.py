@@ -24,9 +24,8 @@ import torch
 import trimesh
 from tqdm import tqdm
 
-from rfdnet.api import load_model, prepare_points, upsampling_steps
+from rfdnet.api import Predictor, load_model, prepare_points, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.config import RfDNetConfig
 from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.errors import InputError
@@ -79,9 +78,7 @@ def evaluate_model(
     steps = upsampling_steps(network.config, resolution)
     split_predictions = predict_split(network, data_root, split, steps, max_scenes, model.decoder_dtype)
     metrics = assemble_metrics(data_root, *split_predictions, ap_mode)
-    metrics.update(split=split, weights=str(DEFAULT_WEIGHTS if weights is None else weights),
-                   resolution=network.config.shape.mesh_resolution0 * 2**steps, precision=model.precision,
-                   mesh_thresholds=mesh_thresholds(network.config))
+    metrics.update(run_fields(model, split, weights, steps))
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
     print(format_metrics(metrics))
@@ -90,9 +87,13 @@ def evaluate_model(
     return metrics
 
 
-def mesh_thresholds(config: RfDNetConfig) -> dict[str, float]:
-    """The mesh iso-level of each class, as the metrics document records it."""
-    return dict(zip(CLASS_NAMES, config.shape.class_thresholds()))
+def run_fields(model: Predictor, split: str, weights: str | os.PathLike | None, steps: int) -> dict:
+    """What the metrics document records of the run: split, weights file, mesh grid, decoder
+    precision and the mesh iso-level of each class."""
+    shape = model.config.shape
+    return {"split": split, "weights": str(DEFAULT_WEIGHTS if weights is None else weights),
+            "resolution": shape.mesh_resolution0 * 2**steps, "precision": model.precision,
+            "mesh_thresholds": dict(zip(CLASS_NAMES, shape.class_thresholds()))}
 
 
 def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps: int,
