@@ -58,7 +58,9 @@ def test_marching_cubes_on_surface_cells_only_gives_the_full_mesh():
 
     values, _ = dense_grid(_box_and_bar, num_objects=1, resolution=64)
     noisy = values[0].numpy() + np.random.default_rng(0).normal(0, 2.0, values.shape[1:]).astype(np.float32)
-    for grid in (values[0].numpy(), noisy):  # noise: many small surfaces, cells crossed at every angle
+    sphere = dense_grid(_spheres, num_objects=1, resolution=64)[0][0].numpy()  # small: marching cubes on a crop
+    # noise: many small surfaces, cells crossed at every angle
+    for grid in (values[0].numpy(), noisy, sphere):
         mesh = grid_to_mesh(grid)
         padded = np.pad(grid, 1, constant_values=-1e3)
         verts, faces, _, _ = marching_cubes(padded, level=0.0)

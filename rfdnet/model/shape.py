@@ -185,11 +185,12 @@ class OccupancyDecoder(nn.Module):
         costs two matrix products and one scale-shift-ReLU.
 
         code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
-        tensors: s{i}, t{i} (B, F) the first CBN of block i; w{i} (B, F, F), b{i} (B, F) its
-        folded first linear layer (x @ w.T + b, w laid out as nn.Linear's); u{i} (B, F, F) its
-        second linear layer, one (F, F) view shared by all objects (x @ u); s_out, t_out (B, F) the
-        last CBN. dtype: what the blocks compute in (bfloat16: see `rfdnet.model.precision`); the
-        folding itself runs in float32.
+        tensors: s{i}, t{i} (B, F) the first CBN of block i and d{i} (B, F, F) diag(s{i}); w{i}
+        (B, F, F), b{i} (B, F) its folded first linear layer (x @ w.T + b, w laid out as
+        nn.Linear's); u{i} (B, F, F) its second linear layer, one (F, F) view shared by all objects
+        (x @ u); s_out, t_out, d_out the last CBN; w_out (B, F) the output layer's weight (a shared
+        view). dtype: what the blocks and the output layer's product compute in (bfloat16: see
+        `rfdnet.model.precision`); the folding itself runs in float32.
         """
         if z is None:
             z = code.new_zeros(code.shape[0], self.latent_dim)
@@ -198,13 +199,15 @@ class OccupancyDecoder(nn.Module):
         for i, block in enumerate(self.blocks):
             s0, t0 = block.cbn0.fold(code)
             s1, t1 = block.cbn1.fold(code)
-            folded[f"s{i}"], folded[f"t{i}"] = s0, t0 + s0 * stream_bias
+            folded[f"s{i}"], folded[f"t{i}"], folded[f"d{i}"] = s0, t0 + s0 * stream_bias, torch.diag_embed(s0)
             folded[f"w{i}"] = block.fc0.weight.unsqueeze(0) * s1.unsqueeze(2)
             folded[f"b{i}"] = block.fc0.bias * s1 + t1
             folded[f"u{i}"] = block.fc1.weight.t().to(dtype).expand(code.shape[0], -1, -1)
             stream_bias = stream_bias + block.fc1.bias
         s_out, t_out = self.cbn_out.fold(code)
         folded["s_out"], folded["t_out"] = s_out, t_out + s_out * stream_bias
+        folded["d_out"] = torch.diag_embed(s_out)
+        folded["w_out"] = self.fc_out.weight[0].expand(code.shape[0], -1)
         return {name: value.to(dtype) for name, value in folded.items()}
 
     @torch.no_grad()
@@ -230,17 +233,19 @@ class OccupancyDecoder(nn.Module):
     def _query_one(self, points: Tensor, c: dict[str, Tensor]) -> Tensor:
         """The folded decoder for the queries of one object. points: (T, 3) -> (T,) float32.
 
-        The first and last layers stay in float32: bfloat16 would round the coordinates to a
-        fraction of a 128^3 cell.
+        The first layer stays in float32: bfloat16 would round the coordinates to a fraction of a
+        128^3 cell. The output layer's product accumulates in float32 inside the kernel whatever
+        the dtype, so bfloat16 rounds only the logit, by at most 2^-9 of it: under 0.003 at the
+        iso-levels of thresholds 0.2 to 0.8 (|logit| < 1.4), where the mesh is.
         """
         # The residual stream, its biases folded into the shifts.
         net = (points @ self.fc_p.weight.t()).to(c["w0"].dtype)
         for i in range(len(self.blocks)):
-            h = scale_shift_relu(net, c[f"s{i}"], c[f"t{i}"])
+            h = scale_shift_relu(net, c[f"s{i}"], c[f"t{i}"], c[f"d{i}"])
             h = linear_relu(h, c[f"w{i}"], c[f"b{i}"])
             net.addmm_(h, c[f"u{i}"])
-        net = scale_shift_relu(net, c["s_out"], c["t_out"])
-        return self.fc_out(net.float()).squeeze(-1)
+        net = scale_shift_relu(net, c["s_out"], c["t_out"], c["d_out"])
+        return torch.mv(net, c["w_out"]).float() + self.fc_out.bias
 
 
 def kl_standard_normal(mean: Tensor, log_std: Tensor) -> Tensor:

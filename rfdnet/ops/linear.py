@@ -32,9 +32,10 @@ def linear_relu_reference(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     return torch.addmm(bias, x, weight.t()).relu_()
 
 
-def scale_shift_relu(x: Tensor, scale: Tensor, shift: Tensor) -> Tensor:
+def scale_shift_relu(x: Tensor, scale: Tensor, shift: Tensor, scale_matrix: Tensor | None = None) -> Tensor:
     """relu(x * scale + shift) per channel without autograd (an eval-mode batch norm and its ReLU).
-    x: (T, C), scale and shift: (C,) -> (T, C), in x's dtype.
+    x: (T, C), scale and shift: (C,) -> (T, C), in x's dtype. scale_matrix: diag(scale) in x's
+    dtype, for a caller that applies one scale many times (building it costs a fifth of the product).
 
     bfloat16 on CPU: the fused linear above with diag(scale) as its weight. torch's element-wise
     kernels convert bfloat16 to float32 and back in each of the two passes, so one oneDNN product
@@ -43,7 +44,8 @@ def scale_shift_relu(x: Tensor, scale: Tensor, shift: Tensor) -> Tensor:
     """
     if x.dtype == torch.bfloat16 and _ONEDNN_LINEAR is not None and x.device.type == "cpu":
         try:
-            return _ONEDNN_LINEAR(x, torch.diag(scale), shift, "relu", [], "")
+            weight = torch.diag(scale) if scale_matrix is None else scale_matrix
+            return _ONEDNN_LINEAR(x, weight, shift, "relu", [], "")
         except RuntimeError:
             pass
     return scale_shift_relu_reference(x, scale, shift)
