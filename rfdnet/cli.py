@@ -212,8 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("train", help="train one stage of RfD-Net on a dataset root (torchrun for several GPUs)")
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/cpu-small.yaml")
-    p.add_argument("--stage", required=True, choices=("detection", "completion", "joint"),
-                   help="detection: detector pretraining; completion, joint: with the shape branch")
+    p.add_argument("--stage", required=True, choices=("detection", "completion", "joint", "refine"),
+                   help="detection: detector pretraining; completion, joint: with the shape branch; "
+                        "refine: the box refiner alone, on a trained RfD-Net")
     p.add_argument("--data", required=True, help="dataset root (from `rfdnet synth` or a converter)")
     p.add_argument("--out", required=True, help="run directory: checkpoints, metrics.jsonl, curves.png")
     again = p.add_mutually_exclusive_group()

@@ -98,6 +98,13 @@ class ShapeConfig:
     num_queries: int = 2048  # occupancy queries per object in training: half inside, half outside
     lambda_seg: float = 100.0  # λ_seg, foreground segmentation inside L_shape
     lambda_shape: float = 5e-3  # λ in L = L_box + λ L_shape
+    # Not in the paper: a box residual regressed from each proposal's points (rfdnet.model.box_refiner),
+    # trained inside L_shape with weight lambda_refine and Adam rate refiner_lr in every shape stage;
+    # the meshes are placed by the refined boxes.
+    box_refinement: bool = False
+    refiner_hidden: int = 128
+    lambda_refine: float = 100.0
+    refiner_lr: float = 1e-3
     mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
     mesh_upsampling_steps: int = 2
     mesh_threshold: float = 0.5

@@ -134,7 +134,8 @@ def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int,
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
     with torch.no_grad():
         outputs = network.detector(points)
-    detections = postprocess(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)[0]
+    detections = network.refine_detections(
+        points, outputs, postprocess(outputs, nms_iou=network.config.detector.nms_iou, per_class=True))[0]
     meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR, upsampling_steps=steps,
                                  detector_outputs=outputs, decoder_dtype=decoder_dtype)[0]
     return detections, meshed
@@ -219,11 +220,11 @@ def matched_reconstructions(predictions: list[dict], truths: list[dict]
             if len(candidates) == 0:
                 continue
             best = candidates[np.argmax(pred["scores"][candidates])]
-            pairs.append((int(class_id), _canonical_mesh(pred["meshes"][best], pred["boxes"][best]), box, shape_id))
+            pairs.append((int(class_id), canonical_mesh(pred["meshes"][best], pred["boxes"][best]), box, shape_id))
     return pairs, total
 
 
-def _canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
+def canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
     """Undo place_mesh: a scene-frame mesh in the canonical frame of `box`."""
     if mesh.is_empty:
         return mesh

@@ -29,7 +29,7 @@ from rfdnet.train.checkpoint import load_checkpoint
 
 FORMAT = "rfdnet-weights"
 FORMAT_VERSION = 1
-STAGES = ("detection", "completion", "joint")
+STAGES = ("detection", "completion", "joint", "refine")
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights" / "rfdnet-synth.safetensors"
 
 
@@ -136,12 +136,22 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         (model.detector if stage == "detection" else model).load_state_dict(state)
     except RuntimeError as exc:
         raise InputError(f"{checkpoint_path}: weights do not fit its config ({_first_line(exc)})") from None
-    # A shape stage starts from the previous stage's weights, so it holds them too.
-    stages = list(STAGES[:STAGES.index(stage) + 1]) if stage != "joint" else ["detection", "joint"]
+    stages = checkpoint_stages(checkpoint)
     training = {"epoch": checkpoint.get("epoch"), "best_map": checkpoint.get("best_map"),
                 "checkpoint": Path(checkpoint_path).name}
     save_weights(out_path, model, stages, training)
     return stages
+
+
+def checkpoint_stages(checkpoint: dict) -> list[str]:
+    """The training stages whose weights a checkpoint holds. A shape stage starts from the previous
+    stage's weights, so it holds them too; a refine run records its own list (its start may have
+    been a completion or a joint run)."""
+    if "stages" in checkpoint:
+        return list(checkpoint["stages"])
+    stage = checkpoint.get("stage")
+    return {"detection": ["detection"], "completion": ["detection", "completion"], "joint": ["detection", "joint"],
+            "refine": ["detection", "completion", "refine"]}.get(stage, [stage])
 
 
 def _first_line(exc: BaseException) -> str:

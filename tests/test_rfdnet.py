@@ -152,3 +152,55 @@ def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one
     det = torch.load(tmp_path / "det" / "last.pt", weights_only=True)["model"]
     completion = torch.load(tmp_path / "completion" / "last.pt", weights_only=True)["model"]
     assert all(torch.equal(det[k], completion[f"detector.{k}"]) for k in det)
+
+    # The refine stage on the completion run: the box refiner alone changes.
+    from rfdnet.weights import export_checkpoint, load_weights
+
+    refining = dataclasses.replace(config, shape=dataclasses.replace(SHAPE, box_refinement=True, refiner_lr=1e-2),
+                                   train=dataclasses.replace(config.train, epochs=2))
+    train(refining, "refine", tmp_path / "data", tmp_path / "refine", device="cpu",
+          init=tmp_path / "completion" / "last.pt")
+    record = read_records(tmp_path / "refine" / "metrics.jsonl")[-1]
+    assert set(record["train"]) == {"refine", "total"} and "val" in record
+    refined = torch.load(tmp_path / "refine" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(completion[k], refined[k]) for k in completion), "only the refiner may change"
+    assert any(refined[k].abs().sum() > 0 for k in refined if k.startswith("box_refiner.head.4"))
+    assert export_checkpoint(tmp_path / "refine" / "last.pt", tmp_path / "r.safetensors") == [
+        "detection", "completion", "refine"]
+    assert load_weights(tmp_path / "r.safetensors").box_refiner is not None
+
+
+def test_box_refinement_trains_and_places_the_meshes(tmp_path, one_thread):
+    """With box refinement: its loss term and gradient in training; at test the refined boxes are the
+    ones reconstruct returns, refine_detections gives, and the meshes sit in."""
+    from rfdnet.model.box_refiner import apply_refinement
+    from rfdnet.geometry.transforms import scene_to_canonical
+    from rfdnet.model.detector import postprocess
+
+    _write_room(tmp_path)
+    batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
+    torch.manual_seed(0)
+    config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, box_refinement=True))
+    model = RfDNet(config, REFERENCE_MEAN_SIZES)
+    out = model(batch["points"], batch)
+    assert out["refinement"].shape == out["refinement_targets"].shape == (1, 16, 7)
+    out["shape_positive"] = torch.ones_like(out["shape_positive"])  # an untrained detector has few
+    total, terms = shape_loss(out, SHAPE.lambda_seg, config.shape.lambda_refine)
+    assert terms["refine"] > 0
+    total.backward()
+    assert model.box_refiner.head[-1].weight.grad.abs().sum() > 0
+
+    model.eval()
+    with torch.no_grad():
+        model.box_refiner.head[-1].bias.copy_(torch.tensor([0.2, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0]))
+        outputs = model.detector(batch["points"])
+    plain = postprocess(outputs, per_class=False)[0]
+    refined = model.refine_detections(batch["points"], outputs, postprocess(outputs, per_class=False))[0]
+    expected = apply_refinement(torch.from_numpy(plain["boxes"]), torch.tensor([0.2, 0, 0, 0.1, 0, 0, 0]).expand(
+        len(plain["boxes"]), 7)).numpy()
+    assert np.allclose(refined["boxes"], expected, atol=1e-5)
+    result = model.reconstruct(batch["points"], per_class=False)[0]
+    assert np.allclose(result["boxes"], refined["boxes"], atol=1e-5)
+    for mesh, box in zip(result["meshes"], result["boxes"]):
+        if not mesh.is_empty:  # inside its refined box (the MISE cube is the unit box padded by 10%)
+            assert np.abs(scene_to_canonical(mesh.vertices, box)).max() <= 0.55 + 1e-4

@@ -14,10 +14,11 @@ def test_the_shipped_weights_are_a_small_safetensors_file_with_a_model_card():
     assert DEFAULT_WEIGHTS.with_suffix(".md").is_file(), "the model card sits beside the weights"
     meta = read_metadata(DEFAULT_WEIGHTS)
     # A trained detector and a trained shape branch (the last stage is a shape stage).
-    assert meta["stages"][0] == "detection" and meta["stages"][-1] in ("completion", "joint")
-    small = load_config(Path(__file__).resolve().parents[1] / "configs" / "cpu-small.yaml")
+    assert meta["stages"][0] == "detection" and meta["stages"][-1] in ("completion", "joint", "refine")
+    # The network of configs/cpu-small.yaml, as its last stage's config (the box refiner's) sets it.
+    last_stage = load_config(Path(__file__).resolve().parents[1] / "configs" / "cpu-small-refine-40k.yaml")
     shipped = config_from_dict(RfDNetConfig, meta["config"])
-    assert shipped.detector == small.detector and shipped.shape == small.shape
+    assert shipped.detector == last_stage.detector and shipped.shape == last_stage.shape
 
 
 def test_the_shipped_model_finds_furniture_in_a_fresh_room(one_thread):

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from rfdnet.config import DetectorConfig
+from rfdnet.model.box_refiner import refinement_loss
 from rfdnet.model.shape import kl_standard_normal
 
 
@@ -105,11 +106,13 @@ def detection_loss(outputs: dict[str, Tensor], batch: dict[str, Tensor], config:
     return total, {k: float(v.detach()) for k, v in terms.items()}
 
 
-def shape_loss(outputs: dict[str, Tensor], lambda_seg: float) -> tuple[Tensor, dict[str, float]]:
+def shape_loss(outputs: dict[str, Tensor], lambda_seg: float, lambda_refine: float = 0.0
+               ) -> tuple[Tensor, dict[str, float]]:
     """L_shape of paper Eq. 4 over the kept proposals of positive objectness.
 
     (1/N_d) sum_i [sum_j CE(o_ij) + KL(q(z_i) || N(0, I))] + lambda_seg L_seg, with L_seg the
-    foreground cross-entropy of the cluster points. -> (L_shape, {term: value}).
+    foreground cross-entropy of the cluster points; with box refinement (outputs["refinement"]),
+    plus lambda_refine times its smooth-L1 loss (rfdnet.model.box_refiner). -> (L_shape, {term: value}).
     """
     positive = outputs["shape_positive"]
     occupancy = F.binary_cross_entropy_with_logits(
@@ -124,6 +127,19 @@ def shape_loss(outputs: dict[str, Tensor], lambda_seg: float) -> tuple[Tensor, d
         predicted = (outputs["occupancy_logits"] > 0).float()
         labels = outputs["occupancy_labels"]
         iou = (predicted * labels).sum(-1) / ((predicted + labels).clamp(max=1).sum(-1) + 1e-6)
-    terms = {"shape": total.item(), "occupancy": l_occ.item(), "kl": l_kl.item(), "seg": l_seg.item(),
+    terms = {"occupancy": l_occ.item(), "kl": l_kl.item(), "seg": l_seg.item(),
              "occupancy_iou": _masked_mean(iou, positive).item()}
+    if "refinement" in outputs:
+        l_refine = refinement_term(outputs)
+        total = total + lambda_refine * l_refine
+        terms["refine"] = l_refine.item()
+    terms["shape"] = total.item()
     return total, terms
+
+
+def refinement_term(outputs: dict[str, Tensor]) -> Tensor:
+    """The box refiner's smooth-L1 loss (rfdnet.model.box_refiner) over the kept proposals of
+    positive objectness: the refine stage's loss, and a term of L_shape when the refiner trains
+    with the shape branch."""
+    refine = refinement_loss(outputs["refinement"], outputs["refinement_targets"], outputs["refinement_heading_valid"])
+    return _masked_mean(refine, outputs["shape_positive"])

@@ -20,10 +20,11 @@ from torch import Tensor, nn
 from rfdnet.config import RfDNetConfig
 from rfdnet.geometry.transforms import canonical_to_scene
 from rfdnet.mesh.mise import extract_meshes
+from rfdnet.model.box_refiner import BoxRefiner, apply_refinement, box_frame, refinement_targets
 from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
 from rfdnet.model.losses import objectness_targets
 from rfdnet.model.shape import Denoiser, LatentEncoder, OccupancyDecoder, SkipPropagationEncoder
-from rfdnet.model.transformer import GroupAndAlign, objectness_dropout
+from rfdnet.model.transformer import GroupAndAlign, cluster_points, objectness_dropout
 
 
 def _take(x: Tensor, index: Tensor) -> Tensor:
@@ -44,7 +45,10 @@ class RfDNet(nn.Module):
         self.encoder = SkipPropagationEncoder(config.detector.aggregation_mlp[-1], sc.code_dim, sc.encoder_hidden)
         self.latent_encoder = LatentEncoder(sc.code_dim, sc.latent_dim, sc.latent_hidden)
         self.decoder = OccupancyDecoder(sc.code_dim, sc.latent_dim, sc.decoder_width, sc.decoder_blocks)
+        self.box_refiner = (BoxRefiner(config.detector.aggregation_mlp[-1], sc.refiner_hidden) if sc.box_refinement
+                            else None)
         self.freeze_detector = False
+        self.refiner_only = False
 
     def set_freeze_detector(self, frozen: bool) -> None:
         """The completion stage: detector weights fixed and its batch norms in eval mode."""
@@ -52,15 +56,30 @@ class RfDNet(nn.Module):
         self.detector.requires_grad_(not frozen)
         self.train(self.training)
 
+    def set_train_refiner_only(self) -> None:
+        """The refine stage: every weight but the box refiner's fixed, batch norms in eval mode."""
+        if self.box_refiner is None:
+            raise ValueError("the model has no box refiner (shape.box_refinement is off)")
+        self.refiner_only = True
+        self.set_freeze_detector(True)
+        for module in self._shape_modules():
+            module.requires_grad_(module is self.box_refiner)
+
+    def _shape_modules(self) -> list[nn.Module]:
+        modules = [self.group_align, self.denoiser, self.encoder, self.latent_encoder, self.decoder, self.box_refiner]
+        return [m for m in modules if m is not None]
+
     def train(self, mode: bool = True) -> "RfDNet":
         super().train(mode)
         if self.freeze_detector:
             self.detector.eval()
+        if self.refiner_only:
+            for module in self._shape_modules():
+                module.train(mode and module is self.box_refiner)
         return self
 
     def shape_parameters(self) -> list[nn.Parameter]:
-        modules = (self.group_align, self.denoiser, self.encoder, self.latent_encoder, self.decoder)
-        return [p for m in modules for p in m.parameters()]
+        return [p for m in self._shape_modules() for p in m.parameters()]
 
     def encode(self, points: Tensor, boxes: Tensor, proposal_features: Tensor) -> dict[str, Tensor]:
         """Group & align + skip propagation for chosen boxes.
@@ -81,14 +100,29 @@ class RfDNet(nn.Module):
             "code": code.reshape(b, p, -1),
         }
 
-    def forward(self, points: Tensor, targets: dict[str, Tensor] | None = None) -> dict[str, Tensor]:
+    def refinement(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, encoded: dict[str, Tensor]
+                   ) -> Tensor:
+        """The box refiner's residuals for encoded boxes. points: (B, N, 3) scene; boxes: (B, P, 7);
+        proposal_features: (B, P, D_p); encoded: encode()'s -> (B, P, 7)."""
+        b, p = boxes.shape[:2]
+        local = box_frame(cluster_points(points, encoded["cluster_index"]), boxes)
+        # The denoiser's belief as an input, not a second target for it.
+        foreground = F.softmax(encoded["seg_logits"].detach(), dim=-1)[..., 1]
+        return self.box_refiner(local.flatten(0, 1), foreground.flatten(0, 1),
+                                proposal_features.flatten(0, 1)).reshape(b, p, 7)
+
+    def forward(self, points: Tensor, targets: dict[str, Tensor] | None = None, occupancy: bool = True
+                ) -> dict[str, Tensor]:
         """Detector outputs; with `targets` (a training batch) also the shape branch on the top N_d.
+        occupancy=False leaves out the latent encoder and the decoder (the refine stage), and with
+        them the occupancy keys and targets.
 
         targets needs center_label (B, G, 3), box_label_mask (B, G), occupancy_points (B, G, Q, 3),
         occupancies (B, G, Q) and instance_ids (B, N). Adds, with P = N_d: shape_assignment (B, P)
         (ground-truth object of each kept proposal), shape_positive (B, P), seg_logits (B, P, M, 2),
         seg_labels (B, P, M), occupancy_logits / occupancy_labels (B, P, Q), latent_mean /
-        latent_log_std (B, P, L).
+        latent_log_std (B, P, L); with box refinement refinement (B, P, 7), refinement_targets
+        (B, P, 7) and refinement_heading_valid (B, P).
         """
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze_detector):
             out = self.detector(points)
@@ -104,27 +138,32 @@ class RfDNet(nn.Module):
 
         label, _, assignment = objectness_targets(_take(out["aggregated_xyz"], keep), targets["center_label"],
                                                   targets["box_label_mask"].float(), self.config.detector)
-        queries = _take(targets["occupancy_points"], assignment)
-        occupancies = _take(targets["occupancies"], assignment)
         b, p = keep.shape
-        flat_q, flat_o = queries.reshape(b * p, -1, 3), occupancies.reshape(b * p, -1)
-        code = enc["code"].reshape(b * p, -1)
-        mean, log_std = self.latent_encoder(flat_q, flat_o, code)
-        # Sampled in training (the reparameterisation trick); z = 0 in eval, as at test time.
-        z = mean + torch.exp(log_std) * torch.randn_like(mean) if self.training else torch.zeros_like(mean)
-        logits = self.decoder(flat_q, z, code)
-
         instance = targets["instance_ids"].gather(1, enc["cluster_index"].reshape(b, -1)).reshape(b, p, -1)
         out.update(
             shape_assignment=assignment,
             shape_positive=label.float(),
             seg_logits=enc["seg_logits"],
             seg_labels=(instance == assignment.unsqueeze(-1)).long(),
-            occupancy_logits=logits.reshape(b, p, -1),
-            occupancy_labels=occupancies,
-            latent_mean=mean.reshape(b, p, -1),
-            latent_log_std=log_std.reshape(b, p, -1),
         )
+        if occupancy:
+            queries = _take(targets["occupancy_points"], assignment)
+            occupancies = _take(targets["occupancies"], assignment)
+            flat_q, flat_o = queries.reshape(b * p, -1, 3), occupancies.reshape(b * p, -1)
+            code = enc["code"].reshape(b * p, -1)
+            mean, log_std = self.latent_encoder(flat_q, flat_o, code)
+            # Sampled in training (the reparameterisation trick); z = 0 in eval, as at test time.
+            z = mean + torch.exp(log_std) * torch.randn_like(mean) if self.training else torch.zeros_like(mean)
+            out.update(
+                occupancy_logits=self.decoder(flat_q, z, code).reshape(b, p, -1),
+                occupancy_labels=occupancies,
+                latent_mean=mean.reshape(b, p, -1),
+                latent_log_std=log_std.reshape(b, p, -1),
+            )
+        if self.box_refiner is not None:
+            target, heading_valid = refinement_targets(boxes, _take(targets["boxes"], assignment))
+            out.update(refinement=self.refinement(points[..., :3], boxes, features, enc), refinement_targets=target,
+                       refinement_heading_valid=heading_valid)
         return out
 
     @torch.no_grad()
@@ -139,7 +178,8 @@ class RfDNet(nn.Module):
         (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
         when the caller already has them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
-        likely class (ShapeConfig.class_thresholds).
+        likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
+        boxes, which place the meshes.
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
@@ -159,6 +199,29 @@ class RfDNet(nn.Module):
             meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), sc.mesh_resolution0, steps)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
+            det["boxes"] = boxes[inverse].astype(np.float32)
+        return detections
+
+    @torch.no_grad()
+    def refine_detections(self, points: Tensor, outputs: dict[str, Tensor], detections: list[dict]) -> list[dict]:
+        """postprocess's detections with their boxes refined (in place; unchanged without a refiner).
+
+        points: (B, N, 3 + F); outputs: the detector's on them; detections: postprocess(outputs).
+        """
+        if self.box_refiner is None:
+            return detections
+        all_boxes = decode_boxes(outputs)
+        for b, det in enumerate(detections):
+            unique, inverse = np.unique(det["proposals"], return_inverse=True)
+            if len(unique) == 0:
+                continue
+            index = torch.as_tensor(unique, device=points.device)[None]
+            boxes = _take(all_boxes[b:b + 1], index)
+            features = _take(outputs["proposal_features"][b:b + 1].transpose(1, 2), index)
+            scene = points[b:b + 1, :, :3]
+            residual = self.refinement(scene, boxes, features, self.encode(scene, boxes, features))
+            refined = apply_refinement(boxes, residual)[0].cpu().numpy()
+            det["boxes"] = refined[inverse].astype(np.float32)
         return detections
 
     def mesh_levels(self, sem_cls_scores: Tensor, proposals: np.ndarray) -> Tensor:
@@ -177,13 +240,16 @@ class RfDNet(nn.Module):
         """The test-time (z = 0) occupancy fields of some proposals of one scene.
 
         points: (1, N, 3 + F); boxes: (1, K, 7) decoded; proposal_features: (1, D_p, K); proposals:
-        (P,) indices into K. -> (their boxes (P, 7) numpy, fn(points (Q, 3) canonical, object (Q,))
-        -> (Q,) logits on the CPU), fn as MISE takes it.
+        (P,) indices into K. -> (their boxes (P, 7) numpy, refined with box refinement, fn(points
+        (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU), fn as MISE takes it.
         """
         index = torch.as_tensor(proposals, device=points.device)[None]
         chosen = _take(boxes, index)
         features = _take(proposal_features.transpose(1, 2), index)
-        code = self.encode(points[..., :3], chosen, features)["code"][0]
+        encoded = self.encode(points[..., :3], chosen, features)
+        code = encoded["code"][0]
+        if self.box_refiner is not None:
+            chosen = apply_refinement(chosen, self.refinement(points[..., :3], chosen, features, encoded))
         folded = self.decoder.fold(code, dtype=decoder_dtype)
 
         def field(p: Tensor, o: Tensor) -> Tensor:

@@ -24,6 +24,12 @@ def rotation_z(heading: Tensor) -> Tensor:
     return torch.stack([c, -s, zero, s, c, zero, zero, zero, one], dim=-1).unflatten(-1, (3, 3))
 
 
+def cluster_points(points: Tensor, index: Tensor) -> Tensor:
+    """points: (B, N, 3), index: (B, K, M) into N -> (B, K, M, 3)."""
+    b, k = index.shape[:2]
+    return torch.gather(points.unsqueeze(1).expand(b, k, -1, 3), 2, index.unsqueeze(-1).expand(-1, -1, -1, 3))
+
+
 class GroupAndAlign(nn.Module):
     """Paper Eq. 1-2: cluster points around each proposal and move them into its canonical box.
 
@@ -56,7 +62,7 @@ class GroupAndAlign(nn.Module):
         """
         b, k = boxes.shape[:2]
         idx = self.group(points, boxes[..., :3])
-        cluster = torch.gather(points.unsqueeze(1).expand(b, k, -1, 3), 2, idx.unsqueeze(-1).expand(-1, -1, -1, 3))
+        cluster = cluster_points(points, idx)
         rot = rotation_z(boxes[..., 6])  # (B, K, 3, 3)
         centered = cluster - boxes[..., None, :3]
         local = torch.einsum("bkmi,bkij->bkmj", centered, rot)  # R^-1 (P - c), as row vectors

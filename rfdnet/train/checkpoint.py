@@ -82,10 +82,13 @@ def save_checkpoint(
     mean_sizes: np.ndarray,
     loader_generator: torch.Generator,
     device: torch.device = torch.device("cpu"),
+    stages: list[str] | None = None,
 ) -> None:
     """Write a checkpoint atomically: a crash mid-write leaves the previous file intact.
 
     `model` is the bare module (not the DDP wrapper), so its keys carry no `module.` prefix.
+    `stages`: the training stages the weights went through, where the stage alone does not say
+    (a refine run: those of the weights it started from, then refine).
     """
     checkpoint = {
         "format_version": FORMAT_VERSION,
@@ -100,6 +103,8 @@ def save_checkpoint(
         "mean_sizes": torch.as_tensor(np.asarray(mean_sizes, dtype=np.float32)),
         "rng": capture_rng_state(loader_generator, device),
     }
+    if stages is not None:
+        checkpoint["stages"] = list(stages)
     with atomic_path(path) as tmp:
         torch.save(checkpoint, tmp)
 

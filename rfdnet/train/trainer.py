@@ -34,7 +34,7 @@ from rfdnet.eval.ap import AP_MODES
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import atomic_path
 from rfdnet.model.detector import VoteNetDetector, postprocess
-from rfdnet.model.losses import detection_loss, shape_loss
+from rfdnet.model.losses import detection_loss, refinement_term, shape_loss
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.train import distributed as dist_utils
 from rfdnet.train.checkpoint import load_checkpoint, restore_training_state, save_checkpoint
@@ -53,6 +53,7 @@ class Stage(enum.Enum):
     DETECTION = "detection"  # detector pretraining: all detector weights, L_box, lr 1e-3
     COMPLETION = "completion"  # shape branch on a fixed detector: L_shape, lr 1e-4
     JOINT = "joint"  # end to end: L_box + lambda L_shape, lr 1e-4
+    REFINE = "refine"  # the box refiner alone on a fixed RfD-Net (not in the paper): its loss, lr refiner_lr
 
     @classmethod
     def parse(cls, name: str | Stage) -> Stage:
@@ -76,16 +77,26 @@ def build_model(stage: Stage, config: RfDNetConfig, mean_sizes: np.ndarray) -> n
     if not stage.has_shapes:
         return VoteNetDetector(config.detector, mean_sizes)
     model = RfDNet(config, mean_sizes)
-    model.set_freeze_detector(stage is Stage.COMPLETION)
+    if stage is Stage.REFINE:
+        if not config.shape.box_refinement:
+            raise InputError("stage refine trains the box refiner: set shape.box_refinement: true in the config")
+        model.set_train_refiner_only()
+    else:
+        model.set_freeze_detector(stage is Stage.COMPLETION)
     return model
 
 
 def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None:
-    """Start a shape stage from a detection run (detector weights) or a shape-stage run (all)."""
+    """Start a shape stage from a detection run (detector weights) or a shape-stage run (all; a box
+    refiner the run lacks starts untrained)."""
     state = checkpoint["model"]
     try:
         if isinstance(model, RfDNet) and _holds_detector_only(state):
             model.detector.load_state_dict(state)
+        elif isinstance(model, RfDNet) and model.box_refiner is not None and not any(
+                k.startswith("box_refiner.") for k in state):
+            # A model without a refiner: the refiner starts from its identity initialisation.
+            model.load_state_dict({**state, **{f"box_refiner.{k}": v for k, v in model.box_refiner.state_dict().items()}})
         else:
             model.load_state_dict(state)
     except RuntimeError as exc:
@@ -95,13 +106,15 @@ def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None
 
 def _load_init(path: Path) -> dict:
     """The weights a stage starts from: a training checkpoint, or a weights file (`.safetensors`,
-    e.g. the shipped model) as {"model": state dict, "mean_sizes"}."""
-    if path.suffix != ".safetensors":
-        return load_checkpoint(path)
-    from rfdnet.weights import load_weights  # here, not at the top: rfdnet.weights imports rfdnet.train
+    e.g. the shipped model) as {"model": state dict, "mean_sizes", "stages"}."""
+    from rfdnet.weights import checkpoint_stages, load_weights, read_metadata  # rfdnet.weights imports rfdnet.train
 
+    if path.suffix != ".safetensors":
+        checkpoint = load_checkpoint(path)
+        return {**checkpoint, "stages": checkpoint_stages(checkpoint)}
     network = load_weights(path)
-    return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu()}
+    return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu(),
+            "stages": read_metadata(path)["stages"]}
 
 
 def _holds_detector_only(state: dict) -> bool:
@@ -124,11 +137,20 @@ def _replace_detector(initial: dict, detector: dict, path: Path) -> dict:
     return {"model": merged, "mean_sizes": detector["mean_sizes"]}
 
 
-def trainable_parameters(model: nn.Module, stage: Stage) -> list[nn.Parameter]:
-    """The parameters `stage` updates: completion trains the shape branch on a frozen detector."""
-    if stage is Stage.COMPLETION:
-        return model.shape_parameters()
-    return [p for p in model.parameters() if p.requires_grad]
+def parameter_groups(model: nn.Module, stage: Stage, config: RfDNetConfig) -> list[dict]:
+    """Adam's parameter groups for `stage`: completion trains the shape branch on a frozen detector.
+    A box refiner has its own rate (ShapeConfig.refiner_lr): it starts from scratch in whichever
+    stage adds it, while the rest may go on from trained weights at a small one."""
+    params = model.shape_parameters() if stage is Stage.COMPLETION else [p for p in model.parameters()
+                                                                          if p.requires_grad]
+    if stage is Stage.REFINE:
+        return [{"params": list(model.box_refiner.parameters()), "lr": config.shape.refiner_lr}]
+    refiner = getattr(model, "box_refiner", None)
+    own = {id(p) for p in refiner.parameters()} if refiner is not None else set()
+    groups = [{"params": [p for p in params if id(p) not in own], "lr": stage.learning_rate(config.train)}]
+    if own:
+        groups.append({"params": list(refiner.parameters()), "lr": config.shape.refiner_lr})
+    return groups
 
 
 def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor], config: RfDNetConfig
@@ -136,11 +158,16 @@ def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor
     """The loss `stage` trains on (paper Eq. 3): L_box, lambda L_shape, or L_box + lambda L_shape."""
     terms: dict[str, float] = {}
     total = outputs["center"].new_zeros(())
+    if stage is Stage.REFINE:
+        total = refinement_term(outputs)
+        terms["refine"] = total.item()
+        terms["total"] = total.item()
+        return total, terms
     if stage is not Stage.COMPLETION:
         box, terms = detection_loss(outputs, batch, config.detector)
         total = total + box
     if stage.has_shapes:
-        shape, shape_terms = shape_loss(outputs, config.shape.lambda_seg)
+        shape, shape_terms = shape_loss(outputs, config.shape.lambda_seg, config.shape.lambda_refine)
         total = total + config.shape.lambda_shape * shape
         terms.update(shape_terms)
     terms["total"] = total.item()
@@ -245,16 +272,20 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
     loader_generator = torch.Generator().manual_seed(tc.seed)
 
     checkpoint = None
+    held_stages = None  # a refine run records the stages its weights went through (weights.checkpoint_stages)
     if resume:
         checkpoint = load_checkpoint(run_dir / "last.pt")
         _check_resumable(checkpoint, config, stage, run_dir)
         mean_sizes = checkpoint["mean_sizes"].numpy()
         initial = None
+        held_stages = checkpoint.get("stages")
     elif init is not None:
         initial = _load_init(init)
         if init_detector is not None:
             initial = _replace_detector(initial, _load_init(init_detector), init_detector)
         mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it
+        if stage is Stage.REFINE:
+            held_stages = [s for s in initial["stages"] if s != "refine"] + ["refine"]
     else:
         initial = None
         mean_sizes = mean_sizes_from_split(data_root, "train")
@@ -263,7 +294,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         num_points=config.data.num_points, max_objects=config.data.max_objects, seed=tc.seed,
         mean_sizes=mean_sizes, num_heading_bins=config.detector.num_heading_bins,
         max_rotation=math.radians(config.data.max_rotation_deg), scale_range=config.data.scale_range,
-        num_queries=config.shape.num_queries if stage.has_shapes else 0,
+        num_queries=config.shape.num_queries if stage.has_shapes and stage is not Stage.REFINE else 0,
     )
     train_set = SceneDataset(data_root, "train", augment=config.data.augment, **dataset_args)
     # Validation scores boxes only: no occupancy targets to load.
@@ -286,7 +317,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
     if initial is not None:
         load_initial_weights(model, initial, init)
     model = model.to(device)
-    optimizer = torch.optim.Adam(trainable_parameters(model, stage), lr=stage.learning_rate(tc))
+    optimizer = torch.optim.Adam(parameter_groups(model, stage, config))
     scheduler = torch.optim.lr_scheduler.StepLR(optimizer, step_size=tc.lr_step_epochs, gamma=tc.lr_decay)
     start_epoch, global_step, best_map = 0, 0, None
     if checkpoint is not None:
@@ -326,7 +357,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
             save_checkpoint(
                 run_dir / "last.pt", model=model, optimizer=optimizer, scheduler=scheduler, epoch=epoch + 1,
                 global_step=global_step, best_map=best_map, stage=stage.value, config=config_to_dict(config),
-                mean_sizes=mean_sizes, loader_generator=loader_generator, device=device,
+                mean_sizes=mean_sizes, loader_generator=loader_generator, device=device, stages=held_stages,
             )
             if improved:
                 with atomic_path(run_dir / "best.pt") as tmp:
@@ -373,7 +404,10 @@ def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Opti
     progress = tqdm(loader, desc=desc, disable=not ctx.is_main, dynamic_ncols=True)
     for batch in progress:
         batch = _to_device(batch, device)
-        outputs = net(batch["points"], batch) if stage.has_shapes else net(batch["points"])
+        if stage.has_shapes:
+            outputs = net(batch["points"], batch, occupancy=stage is not Stage.REFINE)
+        else:
+            outputs = net(batch["points"])
         loss, terms = stage_loss(stage, outputs, batch, config)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -393,7 +427,8 @@ def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Opti
 @torch.no_grad()
 def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device: torch.device, ctx: DistContext
              ) -> dict[str, dict[str, Any]] | None:
-    """Detector in eval mode over the val split, 3D NMS, mAP at IoU 0.25 / 0.5 in both AP modes.
+    """Detector in eval mode over the val split, 3D NMS (and box refinement, where the model has it),
+    mAP at IoU 0.25 / 0.5 in both AP modes.
 
     Returns {"voc07": {"mAP@0.25", "mAP@0.5", "AP@0.25": {class: AP}, "AP@0.5": {...}}, "area": {...}},
     the same on every rank; None when the val split holds no object to find.
@@ -402,8 +437,12 @@ def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device:
     model.eval()
     scenes = []
     for batch in loader:
-        outputs = model(batch["points"].to(device))
+        points = batch["points"].to(device)
+        outputs = model(points)
         predictions = postprocess(outputs, nms_iou=config.detector.nms_iou, per_class=True)
+        network = getattr(model, "module", model)  # the bare model under DistributedDataParallel
+        if isinstance(network, RfDNet):
+            predictions = network.refine_detections(points, outputs, predictions)
         for i, prediction in enumerate(predictions):
             mask = batch["box_label_mask"][i] > 0
             truth = {"boxes": batch["boxes"][i][mask].numpy(), "classes": batch["sem_cls_label"][i][mask].numpy()}
