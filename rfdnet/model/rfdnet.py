@@ -4,7 +4,8 @@ Training (paper §3-4): the detector proposes boxes; objectness dropout keeps th
 align moves their points into each box's unit frame; skip propagation encodes them with the
 proposal features into shape codes; the probabilistic decoder predicts occupancy of the assigned
 ground-truth shape's queries. Test: 3D NMS replaces the dropout, z = 0, and MISE + marching cubes
-turn each code into a mesh, placed in the scene by its predicted box.
+turn each code into a mesh, placed in the scene by its predicted box. Optionally (not in the paper,
+ShapeConfig.box_refinement) a box refiner corrects each box from its cluster's points first.
 """
 
 from __future__ import annotations
@@ -118,7 +119,7 @@ class RfDNet(nn.Module):
         them the occupancy keys and targets.
 
         targets needs center_label (B, G, 3), box_label_mask (B, G), occupancy_points (B, G, Q, 3),
-        occupancies (B, G, Q) and instance_ids (B, N). Adds, with P = N_d: shape_assignment (B, P)
+        occupancies (B, G, Q) and instance_ids (B, N); with box refinement also boxes (B, G, 7). Adds, with P = N_d: shape_assignment (B, P)
         (ground-truth object of each kept proposal), shape_positive (B, P), seg_logits (B, P, M, 2),
         seg_labels (B, P, M), occupancy_logits / occupancy_labels (B, P, Q), latent_mean /
         latent_log_std (B, P, L); with box refinement refinement (B, P, 7), refinement_targets
