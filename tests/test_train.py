@@ -1,3 +1,4 @@
+import dataclasses
 import json
 import random
 import shutil
@@ -159,6 +160,11 @@ def test_bad_inputs_are_input_errors(data_root, tmp_path, monkeypatch):
     det.write_bytes(b"")
     with pytest.raises(InputError, match="pass --init too"):
         train(tiny_config(), "detection", data_root, tmp_path / "run", init_detector=det)
+    with pytest.raises(InputError, match="set shape.box_refinement: true"):
+        train(tiny_config(), "refine", data_root, tmp_path / "run", init=det)
+    refining = dataclasses.replace(tiny_config(), shape=dataclasses.replace(tiny_config().shape, box_refinement=True))
+    with pytest.raises(InputError, match="the refine stage trains the box refiner"):
+        train(refining, "refine", data_root, tmp_path / "run", init=det, init_detector=det)
     with pytest.raises(InputError, match="unknown stage"):
         Stage.parse("pretrain")
     if not torch.cuda.is_available():

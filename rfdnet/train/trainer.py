@@ -78,8 +78,6 @@ def build_model(stage: Stage, config: RfDNetConfig, mean_sizes: np.ndarray) -> n
         return VoteNetDetector(config.detector, mean_sizes)
     model = RfDNet(config, mean_sizes)
     if stage is Stage.REFINE:
-        if not config.shape.box_refinement:
-            raise InputError("stage refine trains the box refiner: set shape.box_refinement: true in the config")
         model.set_train_refiner_only()
     else:
         model.set_freeze_detector(stage is Stage.COMPLETION)
@@ -215,6 +213,10 @@ def train(
             raise InputError(f"{path}: no such checkpoint")
     if init_detector is not None and (init is None or not stage.has_shapes):
         raise InputError("--init-detector replaces the detector of a shape stage's --init: pass --init too")
+    if stage is Stage.REFINE and not config.shape.box_refinement:
+        raise InputError("stage refine trains the box refiner: set shape.box_refinement: true in the config")
+    if init_detector is not None and stage is Stage.REFINE:
+        raise InputError("--init-detector: the refine stage trains the box refiner of the network --init holds as is")
     if resume and force:
         raise InputError("resume and force exclude each other: resume continues a run, force starts over")
     ctx = dist_utils.context_from_env()
