@@ -7,8 +7,8 @@ objects, with the predicted box 40% (docs/results/shape.md).
 
 A PointNet reads the cluster of group & align in the proposal's unit box frame (without the
 learned ΔR, Δc, so that the frame is the one the residual is in) with the denoiser's foreground
-probability per point, max-pools over the foreground, joins the proposal feature and regresses the residual of the
-ground-truth box relative to the proposal: the centre offset in the proposal's frame over its
+probability per point, max-pools over the foreground, joins the proposal feature and regresses
+the residual of the ground-truth box relative to the proposal: the centre offset in the proposal's frame over its
 size, the log size ratio, and a small heading correction (at most HEADING_LIMIT). Larger heading
 errors (half and quarter turns of symmetric furniture) stay the detector's: correcting them would
 turn the canonical mesh with the box.
@@ -47,7 +47,7 @@ class BoxRefiner(nn.Module):
 
     def forward(self, points: Tensor, foreground: Tensor, feature: Tensor) -> Tensor:
         # Pooled over the points the denoiser calls the object's: with the floor, walls and
-        # neighbours in, the held-out box IoU gained half as much in a probe on frozen features.
+        # neighbours in, a probe on frozen features raised held-out box IoU by 0.019, not 0.033.
         per_point = self.points(torch.cat([points, foreground.unsqueeze(-1)], dim=-1))
         pooled = masked_max(per_point, foreground > 0.5)
         out = self.head(torch.cat([pooled, feature], dim=-1))

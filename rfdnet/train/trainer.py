@@ -139,10 +139,10 @@ def parameter_groups(model: nn.Module, stage: Stage, config: RfDNetConfig) -> li
     """Adam's parameter groups for `stage`: completion trains the shape branch on a frozen detector.
     A box refiner has its own rate (ShapeConfig.refiner_lr): it starts from scratch in whichever
     stage adds it, while the rest may go on from trained weights at a small one."""
-    params = model.shape_parameters() if stage is Stage.COMPLETION else [p for p in model.parameters()
-                                                                          if p.requires_grad]
     if stage is Stage.REFINE:
         return [{"params": list(model.box_refiner.parameters()), "lr": config.shape.refiner_lr}]
+    params = model.shape_parameters() if stage is Stage.COMPLETION else [p for p in model.parameters()
+                                                                          if p.requires_grad]
     refiner = getattr(model, "box_refiner", None)
     own = {id(p) for p in refiner.parameters()} if refiner is not None else set()
     groups = [{"params": [p for p in params if id(p) not in own], "lr": stage.learning_rate(config.train)}]
@@ -153,14 +153,13 @@ def parameter_groups(model: nn.Module, stage: Stage, config: RfDNetConfig) -> li
 
 def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor], config: RfDNetConfig
                ) -> tuple[Tensor, dict[str, float]]:
-    """The loss `stage` trains on (paper Eq. 3): L_box, lambda L_shape, or L_box + lambda L_shape."""
-    terms: dict[str, float] = {}
-    total = outputs["center"].new_zeros(())
+    """The loss `stage` trains on (paper Eq. 3): L_box, lambda L_shape, or L_box + lambda L_shape;
+    the refine stage: the box refiner's loss alone."""
     if stage is Stage.REFINE:
         total = refinement_term(outputs)
-        terms["refine"] = total.item()
-        terms["total"] = total.item()
-        return total, terms
+        return total, {"refine": total.item(), "total": total.item()}
+    terms: dict[str, float] = {}
+    total = outputs["center"].new_zeros(())
     if stage is not Stage.COMPLETION:
         box, terms = detection_loss(outputs, batch, config.detector)
         total = total + box
