@@ -24,9 +24,8 @@ from rfdnet.api import load_model
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path
 from rfdnet.eval.completion import mesh_iou
-from rfdnet.evaluate import canonical_mesh, ground_truth
+from rfdnet.evaluate import as_prediction, best_detections, canonical_mesh, ground_truth
 from rfdnet.fileio import write_text
-from rfdnet.geometry.boxes import iou_3d
 from rfdnet.model.rfdnet import place_mesh
 
 MIN_BOX_IOU = 0.25
@@ -40,22 +39,13 @@ def measure(weights: str, data: str, scene_ids: list[str], resolution: int) -> n
         scene = load_scene(scene_path(data, scene_id))
         truth = ground_truth(data, scene)
         objects = [o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None]
-        if not objects or not len(truth["boxes"]):
-            continue
-        boxes = np.array([o.box for o in objects])
-        classes = np.array([o.class_id for o in objects])
-        scores = np.array([o.score for o in objects])
-        overlaps = iou_3d(boxes, np.asarray(truth["boxes"], np.float64))
-        for g, (box, class_id, shape_id) in enumerate(zip(truth["boxes"], truth["classes"], truth["shape_ids"])):
-            candidates = np.flatnonzero((classes == class_id) & (overlaps[:, g] >= MIN_BOX_IOU))
-            if len(candidates) == 0:
-                continue
-            best = candidates[np.argmax(scores[candidates])]
-            canonical = canonical_mesh(objects[best].mesh, boxes[best])
+        pred = as_prediction(objects)
+        for g, best, box_iou in best_detections(pred, truth, MIN_BOX_IOU):
+            box, mesh = pred["boxes"][best], pred["meshes"][best]
             gt_mesh = truth["meshes"][g]
-            rows.append((class_id, overlaps[best, g], mesh_iou(objects[best].mesh, gt_mesh),
-                         mesh_iou(place_mesh(canonical, box), gt_mesh),
-                         mesh_iou(place_mesh(load_shape_mesh(data, shape_id), boxes[best]), gt_mesh)))
+            rows.append((truth["classes"][g], box_iou, mesh_iou(mesh, gt_mesh),
+                         mesh_iou(place_mesh(canonical_mesh(mesh, box), truth["boxes"][g]), gt_mesh),
+                         mesh_iou(place_mesh(load_shape_mesh(data, truth["shape_ids"][g]), box), gt_mesh)))
     return np.array(rows, dtype=np.float64).reshape(-1, 5)
 
 

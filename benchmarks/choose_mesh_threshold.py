@@ -27,7 +27,7 @@ from rfdnet.api import Predictor, load_model
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
 from rfdnet.eval.reconstruction import voxel_iou
-from rfdnet.evaluate import ground_truth, matched_reconstructions
+from rfdnet.evaluate import as_prediction, ground_truth, matched_reconstructions
 from rfdnet.fileio import write_text
 
 
@@ -43,9 +43,7 @@ def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], g
     predictions = []
     for scene in scenes:
         objects = [o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None]
-        predictions.append({"boxes": np.array([o.box for o in objects]).reshape(-1, 7),
-                            "classes": np.array([o.class_id for o in objects], dtype=np.int64),
-                            "scores": np.array([o.score for o in objects]), "meshes": [o.mesh for o in objects]})
+        predictions.append(as_prediction(objects))
     pairs, _ = matched_reconstructions(predictions, truths)
     ious = [(class_id, voxel_iou(mesh, gt_meshes[shape_id], 32)) for class_id, mesh, _, shape_id in pairs]
     per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in sorted({k for k, _ in ious})}

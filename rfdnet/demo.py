@@ -12,7 +12,6 @@ import os
 import time
 
 import numpy as np
-import trimesh
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model
 from rfdnet.data.io import check_output_dir
@@ -21,6 +20,7 @@ from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.eval.completion import evaluate_completion
 from rfdnet.eval.detection import evaluate_detections
+from rfdnet.evaluate import as_prediction
 from rfdnet.infer import format_objects, write_outputs
 from rfdnet.model.rfdnet import place_mesh
 
@@ -70,13 +70,7 @@ def score_room(objects: list[DetectedObject], boxes: np.ndarray, classes: np.nda
 
     boxes: (G, 7), classes: (G,), canonical_meshes: the G ground-truth shapes in their unit boxes.
     """
-    empty = np.zeros((0, 7))
-    prediction = {
-        "boxes": np.array([o.box for o in objects]).reshape(-1, 7) if objects else empty,
-        "classes": np.array([o.class_id for o in objects], dtype=np.int64),
-        "scores": np.array([o.score for o in objects], dtype=np.float64),
-        "meshes": [trimesh.Trimesh() if o.mesh is None else o.mesh for o in objects],
-    }
+    prediction = as_prediction(objects)
     truth = {"boxes": boxes, "classes": classes,
              "meshes": [place_mesh(mesh, box) for mesh, box in zip(canonical_meshes, boxes)]}
     detection = evaluate_detections([prediction], [truth], IOU_THRESHOLDS, "voc07")

@@ -24,7 +24,7 @@ import torch
 import trimesh
 from tqdm import tqdm
 
-from rfdnet.api import Predictor, load_model, prepare_points, upsampling_steps
+from rfdnet.api import DetectedObject, Predictor, load_model, prepare_points, upsampling_steps
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, read_split, scene_path
 from rfdnet.data.shape_sampling import surface_points
@@ -212,16 +212,38 @@ def matched_reconstructions(predictions: list[dict], truths: list[dict]
     pairs, total = [], 0
     for pred, gt in zip(predictions, truths):
         total += len(gt["boxes"])
-        if len(pred["boxes"]) == 0 or len(gt["boxes"]) == 0:
-            continue
-        overlaps = iou_3d(np.asarray(pred["boxes"], np.float64), np.asarray(gt["boxes"], np.float64))
-        for g, (box, class_id, shape_id) in enumerate(zip(gt["boxes"], gt["classes"], gt["shape_ids"])):
-            candidates = np.flatnonzero((pred["classes"] == class_id) & (overlaps[:, g] >= RECONSTRUCTION_MIN_IOU))
-            if len(candidates) == 0:
-                continue
-            best = candidates[np.argmax(pred["scores"][candidates])]
-            pairs.append((int(class_id), canonical_mesh(pred["meshes"][best], pred["boxes"][best]), box, shape_id))
+        for g, best, _ in best_detections(pred, gt, RECONSTRUCTION_MIN_IOU):
+            pairs.append((int(gt["classes"][g]), canonical_mesh(pred["meshes"][best], pred["boxes"][best]),
+                          gt["boxes"][g], gt["shape_ids"][g]))
     return pairs, total
+
+
+def as_prediction(objects: list[DetectedObject]) -> dict:
+    """predict()'s objects of one scan as the evaluation takes a scene's prediction: {"boxes" (P, 7),
+    "classes" (P,), "scores" (P,), "meshes" (P,) in the scene frame, empty where an object has none}."""
+    return {
+        "boxes": np.array([o.box for o in objects], dtype=np.float64).reshape(-1, 7),
+        "classes": np.array([o.class_id for o in objects], dtype=np.int64),
+        "scores": np.array([o.score for o in objects], dtype=np.float64),
+        "meshes": [trimesh.Trimesh() if o.mesh is None else o.mesh for o in objects],
+    }
+
+
+def best_detections(pred: dict, gt: dict, min_iou: float) -> list[tuple[int, int, float]]:
+    """For each GT object of one scene, the highest-scoring same-class detection at box IoU >=
+    min_iou. pred: {"boxes" (P, 7), "classes" (P,), "scores" (P,)}; gt: {"boxes" (G, 7), "classes"
+    (G,)} -> [(GT index, detection index, their box IoU)] over the GT objects that have one."""
+    if len(pred["boxes"]) == 0 or len(gt["boxes"]) == 0:
+        return []
+    overlaps = iou_3d(np.asarray(pred["boxes"], np.float64), np.asarray(gt["boxes"], np.float64))
+    matches = []
+    for g, class_id in enumerate(gt["classes"]):
+        candidates = np.flatnonzero((np.asarray(pred["classes"]) == class_id) & (overlaps[:, g] >= min_iou))
+        if len(candidates) == 0:
+            continue
+        best = int(candidates[np.argmax(np.asarray(pred["scores"])[candidates])])
+        matches.append((g, best, float(overlaps[best, g])))
+    return matches
 
 
 def canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:

@@ -2,9 +2,9 @@
 
 Occupancy is queried on a grid over the padded canonical cube [-0.55, 0.55]^3. MISE evaluates a
 coarse grid, then refines only cells whose corners disagree about the iso-level; elsewhere a point
-takes the value of a corner of its coarse cell, all of which lie on the same side of the level. `dense_grid` evaluates every point and is the reference MISE is tested
-against. All objects of a scene go through the occupancy function together, so a decoder sees big
-batches.
+takes the value of a corner of its coarse cell, all of which lie on the same side of the level.
+`dense_grid` evaluates every point and is the reference MISE is tested against. All objects of a
+scene go through the occupancy function together, so a decoder sees big batches.
 """
 
 from __future__ import annotations

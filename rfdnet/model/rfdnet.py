@@ -119,8 +119,9 @@ class RfDNet(nn.Module):
         them the occupancy keys and targets.
 
         targets needs center_label (B, G, 3), box_label_mask (B, G), occupancy_points (B, G, Q, 3),
-        occupancies (B, G, Q) and instance_ids (B, N); with box refinement also boxes (B, G, 7). Adds, with P = N_d: shape_assignment (B, P)
-        (ground-truth object of each kept proposal), shape_positive (B, P), seg_logits (B, P, M, 2),
+        occupancies (B, G, Q) and instance_ids (B, N); with box refinement also boxes (B, G, 7).
+        Adds, with P = N_d: shape_assignment (B, P) (ground-truth object of each kept proposal),
+        shape_positive (B, P), seg_logits (B, P, M, 2),
         seg_labels (B, P, M), occupancy_logits / occupancy_labels (B, P, Q), latent_mean /
         latent_log_std (B, P, L); with box refinement refinement (B, P, 7), refinement_targets
         (B, P, 7) and refinement_heading_valid (B, P).
@@ -216,14 +217,25 @@ class RfDNet(nn.Module):
             unique, inverse = np.unique(det["proposals"], return_inverse=True)
             if len(unique) == 0:
                 continue
-            index = torch.as_tensor(unique, device=points.device)[None]
-            boxes = _take(all_boxes[b:b + 1], index)
-            features = _take(outputs["proposal_features"][b:b + 1].transpose(1, 2), index)
-            scene = points[b:b + 1, :, :3]
-            residual = self.refinement(scene, boxes, features, self.encode(scene, boxes, features))
-            refined = apply_refinement(boxes, residual)[0].cpu().numpy()
-            det["boxes"] = refined[inverse].astype(np.float32)
+            boxes, _ = self.encode_proposals(points[b:b + 1], all_boxes[b:b + 1],
+                                             outputs["proposal_features"][b:b + 1], unique)
+            det["boxes"] = boxes[0].cpu().numpy()[inverse].astype(np.float32)
         return detections
+
+    def encode_proposals(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray
+                         ) -> tuple[Tensor, dict[str, Tensor]]:
+        """Some proposals of one scene through group & align and skip propagation (test time).
+
+        points: (1, N, 3 + F); boxes: (1, K, 7) decoded; proposal_features: (1, D_p, K); proposals:
+        (P,) indices into K -> (their boxes (1, P, 7), refined with box refinement; encode()'s dict).
+        """
+        index = torch.as_tensor(proposals, device=points.device)[None]
+        chosen = _take(boxes, index)
+        features = _take(proposal_features.transpose(1, 2), index)
+        encoded = self.encode(points[..., :3], chosen, features)
+        if self.box_refiner is not None:
+            chosen = apply_refinement(chosen, self.refinement(points[..., :3], chosen, features, encoded))
+        return chosen, encoded
 
     def mesh_levels(self, sem_cls_scores: Tensor, proposals: np.ndarray) -> Tensor:
         """The iso-level of each proposal's mesh as a logit: the threshold of its most likely class.
@@ -244,13 +256,8 @@ class RfDNet(nn.Module):
         (P,) indices into K. -> (their boxes (P, 7) numpy, refined with box refinement, fn(points
         (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU), fn as MISE takes it.
         """
-        index = torch.as_tensor(proposals, device=points.device)[None]
-        chosen = _take(boxes, index)
-        features = _take(proposal_features.transpose(1, 2), index)
-        encoded = self.encode(points[..., :3], chosen, features)
+        chosen, encoded = self.encode_proposals(points, boxes, proposal_features, proposals)
         code = encoded["code"][0]
-        if self.box_refiner is not None:
-            chosen = apply_refinement(chosen, self.refinement(points[..., :3], chosen, features, encoded))
         folded = self.decoder.fold(code, dtype=decoder_dtype)
 
         def field(p: Tensor, o: Tensor) -> Tensor:

@@ -441,9 +441,8 @@ def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device:
         points = batch["points"].to(device)
         outputs = model(points)
         predictions = postprocess(outputs, nms_iou=config.detector.nms_iou, per_class=True)
-        network = getattr(model, "module", model)  # the bare model under DistributedDataParallel
-        if isinstance(network, RfDNet):
-            predictions = network.refine_detections(points, outputs, predictions)
+        if isinstance(model, RfDNet):
+            predictions = model.refine_detections(points, outputs, predictions)
         for i, prediction in enumerate(predictions):
             mask = batch["box_label_mask"][i] > 0
             truth = {"boxes": batch["boxes"][i][mask].numpy(), "classes": batch["sem_cls_label"][i][mask].numpy()}
