@@ -47,7 +47,7 @@ class BoxRefiner(nn.Module):
 
     def forward(self, points: Tensor, foreground: Tensor, feature: Tensor) -> Tensor:
         # Pooled over the points the denoiser calls the object's: with the floor, walls and
-        # neighbours in, a probe on frozen features raised held-out box IoU by 0.019, not 0.033.
+        # neighbours in, a probe on frozen features gained about half as much held-out box IoU.
         per_point = self.points(torch.cat([points, foreground.unsqueeze(-1)], dim=-1))
         pooled = masked_max(per_point, foreground > 0.5)
         out = self.head(torch.cat([pooled, feature], dim=-1))
