@@ -145,8 +145,8 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
 
 def checkpoint_stages(checkpoint: dict) -> list[str]:
     """The training stages whose weights a checkpoint holds. A shape stage starts from the previous
-    stage's weights, so it holds them too; a refine run records its own list (its start may have
-    been a completion or a joint run)."""
+    stage's weights, so it holds them too; a shape run started with --init alone records its own
+    list, its start's stages and then its own (its start may have been any stage, a refine run's too)."""
     if "stages" in checkpoint:
         return list(checkpoint["stages"])
     stage = checkpoint.get("stage")

@@ -168,6 +168,11 @@ def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one
     assert export_checkpoint(tmp_path / "refine" / "last.pt", tmp_path / "r.safetensors") == [
         "detection", "completion", "refine"]
     assert load_weights(tmp_path / "r.safetensors").box_refiner is not None
+    # A shape stage after it records what its start went through, then itself.
+    train(refining, "completion", tmp_path / "data", tmp_path / "again", device="cpu",
+          init=tmp_path / "refine" / "last.pt")
+    assert export_checkpoint(tmp_path / "again" / "last.pt", tmp_path / "a.safetensors") == [
+        "detection", "completion", "refine", "completion"]
 
 
 def test_box_refinement_trains_and_places_the_meshes(tmp_path, one_thread):

@@ -273,7 +273,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
     loader_generator = torch.Generator().manual_seed(tc.seed)
 
     checkpoint = None
-    held_stages = None  # a refine run records the stages its weights went through (weights.checkpoint_stages)
+    held_stages = None  # a shape stage records the stages its weights went through (weights.checkpoint_stages)
     if resume:
         checkpoint = load_checkpoint(run_dir / "last.pt")
         _check_resumable(checkpoint, config, stage, run_dir)
@@ -285,8 +285,10 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         if init_detector is not None:
             initial = _replace_detector(initial, _load_init(init_detector), init_detector)
         mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it
-        if stage is Stage.REFINE:
-            held_stages = [s for s in initial["stages"] if s != "refine"] + ["refine"]
+        if stage is not Stage.DETECTION and init_detector is None:  # the stages of its start, then its own
+            held_stages = list(initial["stages"])
+            if held_stages[-1] != stage.value:
+                held_stages.append(stage.value)
     else:
         initial = None
         mean_sizes = mean_sizes_from_split(data_root, "train")
