@@ -35,3 +35,16 @@ def test_chamfer_of_shifted_points_is_the_shift_over_the_diagonal():
     chamfer, fscores = chamfer_and_fscore(pred, gt, size)
     assert chamfer == pytest.approx(0.1 * 1.0 / 3.0, rel=1e-6)  # 0.1 canonical = 0.1 m over diag 3 m
     assert fscores[0.02] == 0.0
+
+
+def test_voxelising_many_live_meshes_keeps_no_embree_scene_alive():
+    """Embree crashes the process once about a thousand of its scenes are alive (trimesh #2410);
+    an evaluation holds that many meshes, so each query's scene must go with the query."""
+    from rfdnet.eval.voxelize import solid_occupancy
+
+    base = trimesh.creation.icosphere(subdivisions=1)
+    points = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [0.7, 0.7, 0.7]])  # the last: in the bounds, outside
+    meshes = []
+    for i in range(1500):
+        meshes.append(trimesh.Trimesh(base.vertices * (1 + i * 1e-4), base.faces, process=False))
+        assert solid_occupancy(meshes[-1], points).tolist() == [True, True, False]

@@ -17,7 +17,10 @@ def solid_occupancy(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     lo, hi = mesh.bounds
     near = np.all((points >= lo) & (points <= hi), axis=1)
     if near.any():
-        inside[near] = mesh.contains(points[near])
+        # A throwaway intersector, freed on return. The mesh's own (mesh.ray) points back at the mesh,
+        # so its embree scene lives until the garbage collector breaks the cycle, and embree crashes
+        # once about a thousand scenes are alive (trimesh issue #2410): a long evaluation got there.
+        inside[near] = type(mesh.ray)(mesh).contains_points(points[near])
     return inside
 
 
