@@ -11,7 +11,9 @@ the weights' detector and shape branch, and picks the threshold of the best mean
 the matched objects (the reconstruction rule of `rfdnet evaluate`), and per class the threshold of
 that class's best mean (ShapeConfig.mesh_class_thresholds). The meshes are those of
 `predict` (detections scoring above 0.5), which is where the matched ones come from; completion
-mAP, which meshes every detection down to a score of 0.05, is left to `rfdnet evaluate`.
+mAP, which meshes every detection down to a score of 0.05, is left to `rfdnet evaluate`. For the
+same objects it also shows the share whose scene-frame mesh reaches the IoU 0.5 (4.7 cm voxels) of a
+completion AP@0.5 true positive, since a level good at 32³ in the box need not be good there.
 """
 
 from __future__ import annotations
@@ -26,8 +28,10 @@ import trimesh
 from rfdnet.api import Predictor, load_model
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.reconstruction import voxel_iou
-from rfdnet.evaluate import as_prediction, ground_truth, matched_reconstructions
+from rfdnet.evaluate import (RECONSTRUCTION_MIN_IOU, as_prediction, best_detections, ground_truth,
+                             matched_reconstructions)
 from rfdnet.fileio import write_text
 
 
@@ -46,10 +50,17 @@ def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], g
         predictions.append(as_prediction(objects))
     pairs, _ = matched_reconstructions(predictions, truths)
     ious = [(class_id, voxel_iou(mesh, gt_meshes[shape_id], 32)) for class_id, mesh, _, shape_id in pairs]
-    per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in sorted({k for k, _ in ious})}
-    objects = {CLASS_NAMES[c]: sum(k == c for k, _ in ious) for c in sorted({k for k, _ in ious})}
+    # The same objects in the scene frame, as completion AP scores them (4.7 cm voxels, IoU >= 0.5).
+    scene_ious = [(int(truth["classes"][g]), mesh_iou(pred["meshes"][best], truth["meshes"][g]))
+                  for pred, truth in zip(predictions, truths)
+                  for g, best, _ in best_detections(pred, truth, RECONSTRUCTION_MIN_IOU)]
+    present = sorted({k for k, _ in ious})
+    per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in present}
+    scene_share = {CLASS_NAMES[c]: float(np.mean([v >= 0.5 for k, v in scene_ious if k == c])) for c in present}
+    objects = {CLASS_NAMES[c]: sum(k == c for k, _ in ious) for c in present}
     return {"iou_32": float(np.mean([v for _, v in ious])), "per_class": per_class, "objects": objects,
-            "matched": len(ious)}
+            "matched": len(ious), "scene_share": float(np.mean([v >= 0.5 for _, v in scene_ious])),
+            "scene_share_per_class": scene_share}
 
 
 def main() -> None:
@@ -102,6 +113,19 @@ def main() -> None:
         cells = " | ".join(f"{r['per_class'][c]:.3f}" if c in r["per_class"] else "" for c in classes)
         mark = " (chosen)" if t == best else ""
         lines.append(f"| {t}{mark} | {r['iou_32']:.3f} | {r['matched']} | {cells} |")
+    lines += [
+        "",
+        "The same objects in the scene frame: the share whose mesh reaches IoU 0.5 with 4.7 cm voxels, which is "
+        "what a completion AP@0.5 true positive needs (shown, not used for the choice).",
+        "",
+        "| threshold | all | " + " | ".join(classes) + " |",
+        "|---:|---:|" + "---:|" * len(classes),
+    ]
+    for t in thresholds:
+        r = results[t]
+        cells = " | ".join(f"{r['scene_share_per_class'][c]:.2f}" if c in r["scene_share_per_class"] else ""
+                           for c in classes)
+        lines.append(f"| {t} | {r['scene_share']:.2f} | {cells} |")
     lines += [
         "",
         f"One level for all classes: {best}, the best IoU at 32³. One level per class (its best column): "
