@@ -29,5 +29,5 @@ shape:
   num_queries: 1024                      # paper 2048 (half inside, half outside)
   # Mesh iso-levels chosen on validation (docs/results/mesh_threshold.md; the paper's: 0.5 for all):
   # balanced training queries make thin furniture thick at 0.5.
-  mesh_threshold: 0.7
-  mesh_class_thresholds: [0.8, 0.7, 0.5, 0.6, 0.6, 0.5, 0.7, 0.6]   # table chair bookshelf sofa trash_bin cabinet display bathtub
+  mesh_threshold: 0.65
+  mesh_class_thresholds: [0.85, 0.65, 0.4, 0.6, 0.65, 0.5, 0.65, 0.65]   # table chair bookshelf sofa trash_bin cabinet display bathtub
