@@ -188,7 +188,8 @@ class OccupancyDecoder(nn.Module):
         tensors: s{i}, t{i} (B, F) the first CBN of block i and d{i} (B, F, F) diag(s{i}); w{i}
         (B, F, F), b{i} (B, F) its folded first linear layer (x @ w.T + b, w laid out as
         nn.Linear's); u{i} (B, F, F) its second linear layer, one (F, F) view shared by all objects
-        (x @ u); s_out, t_out, d_out the last CBN; w_out (B, F) the output layer's weight. dtype: what the blocks and the output layer's product compute in (bfloat16: see
+        (x @ u); s_out, t_out, d_out the last CBN; w_out (B, F) the output layer's weight. dtype:
+        what the blocks and the output layer's product compute in (bfloat16: see
         `rfdnet.model.precision`); the folding itself runs in float32.
         """
         if z is None:

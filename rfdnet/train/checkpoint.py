@@ -88,7 +88,7 @@ def save_checkpoint(
 
     `model` is the bare module (not the DDP wrapper), so its keys carry no `module.` prefix.
     `stages`: the training stages the weights went through, where the stage alone does not say
-    (a refine run: those of the weights it started from, then refine).
+    (a shape run started with --init: those of the weights it started from, then its own).
     """
     checkpoint = {
         "format_version": FORMAT_VERSION,
