@@ -4,7 +4,7 @@
         --out-prefix PREFIX
 
 Writes PREFIX.voc07.json and PREFIX.area.json, the documents `rfdnet evaluate --ap-mode voc07|area`
-writes, plus the seconds the pass took.
+writes, plus the seconds the network took (meshes included, scoring not).
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import time
 from rfdnet.api import load_model, upsampling_steps
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.evaluate import assemble_metrics, format_metrics, predict_split, reconstruction_summary, run_fields
+from rfdnet.evaluate import assemble_metrics, format_metrics, run_fields, score_split
 from rfdnet.fileio import write_text
 
 
@@ -34,11 +34,11 @@ def main() -> None:
     network = model.network
     steps = upsampling_steps(network.config, args.resolution)
     start = time.perf_counter()
-    predictions = predict_split(network, args.data, args.split, steps, args.max_scenes, model.decoder_dtype)
-    seconds = time.perf_counter() - start
-    reconstruction = reconstruction_summary(args.data, predictions[1], predictions[2])
+    scores = score_split(network, args.data, args.split, steps, args.max_scenes, model.decoder_dtype)
+    seconds = sum(s.seconds for s in scores)
+    print(f"evaluated in {time.perf_counter() - start:.0f} s")
     for mode in AP_MODES:
-        metrics = assemble_metrics(args.data, *predictions, mode, reconstruction)
+        metrics = assemble_metrics(scores, mode)
         metrics.update(run_fields(model, args.split, args.weights, steps), network_seconds=seconds)
         write_text(f"{args.out_prefix}.{mode}.json", json.dumps(metrics, indent=2) + "\n")
         print(format_metrics(metrics))

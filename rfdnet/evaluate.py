@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -30,7 +31,7 @@ from rfdnet.data.scene import Scene, load_scene, load_shape, load_shape_mesh, re
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.eval.completion import evaluate_completion
+from rfdnet.eval.completion import completion_ap, completion_overlaps
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.eval.reconstruction import occupancy_iou, reconstruction_metrics
 from rfdnet.eval.voxelize import solid_occupancy
@@ -76,8 +77,8 @@ def evaluate_model(
     model = load_model(weights, device, precision)
     network = model.network
     steps = upsampling_steps(network.config, resolution)
-    split_predictions = predict_split(network, data_root, split, steps, max_scenes, model.decoder_dtype)
-    metrics = assemble_metrics(data_root, *split_predictions, ap_mode)
+    scores = score_split(network, data_root, split, steps, max_scenes, model.decoder_dtype)
+    metrics = assemble_metrics(scores, ap_mode)
     metrics.update(run_fields(model, split, weights, steps))
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
@@ -96,26 +97,70 @@ def run_fields(model: Predictor, split: str, weights: str | os.PathLike | None, 
             "mesh_thresholds": dict(zip(CLASS_NAMES, shape.class_thresholds()))}
 
 
-def predict_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps: int,
-                  max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32
-                  ) -> tuple[list[dict], list[dict], list[dict]]:
-    """Run the network over (the first `max_scenes` of) a split. -> per scene (detections without
-    meshes, detections with meshes, ground truth), what assemble_metrics takes, in any AP mode."""
+@dataclass
+class SceneScores:
+    """What the metrics take from one evaluated scene, so that its meshes can go: the evaluation
+    holds no more than one scene's meshes, whatever the size of the split.
+
+    detections: every detection, {"boxes" (D, 7), "classes" (D,), "scores" (D,)}; truth: {"boxes"
+    (G, 7), "classes" (G,)}; meshed_classes, meshed_scores (P,) the detections with meshes;
+    completion_overlaps (P, G) their mesh IoU with the ground truth (completion_overlaps);
+    reconstruction: (class id, Table-3 metrics) of each matched GT object (RECONSTRUCTION_RULE);
+    seconds: the network's time on the scene, meshes included.
+    """
+
+    detections: dict
+    truth: dict
+    meshed_classes: np.ndarray
+    meshed_scores: np.ndarray
+    completion_overlaps: np.ndarray
+    reconstruction: list[tuple[int, dict]]
+    seconds: float
+
+
+def score_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps: int,
+                max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32) -> list[SceneScores]:
+    """Run the network over (the first `max_scenes` of) a split and score each scene as it comes.
+    -> per scene its SceneScores, what assemble_metrics takes, in any AP mode."""
     scene_ids = read_split(data_root, split)[:max_scenes]
     if not scene_ids:
         raise InputError(f"{data_root}: split {split!r} has no scenes")
-    detections, predictions, truths = [], [], []
+    rng = np.random.default_rng(0)  # surface samples of Chamfer and F-score, drawn scene after scene
+    scores = []
     for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
         scene = load_scene(scene_path(data_root, scene_id))
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
-        boxes_only, meshed = predict_scene(network, scene, index, steps, decoder_dtype)
-        detections.append(boxes_only)
-        predictions.append(meshed)
-        truths.append(ground_truth(data_root, scene))
-    if not any(len(t["boxes"]) for t in truths):
+        scores.append(_predict_and_score(network, data_root, scene, index, steps, decoder_dtype, rng))
+    if not any(len(s.truth["boxes"]) for s in scores):
         raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
-    return detections, predictions, truths
+    return scores
+
+
+def _predict_and_score(network: RfDNet, data_root: str | os.PathLike, scene: Scene, index: int, steps: int,
+                       decoder_dtype: torch.dtype, rng: np.random.Generator) -> SceneScores:
+    """predict_scene then score_scene; the scene's meshes go when this returns."""
+    start = time.perf_counter()
+    boxes_only, meshed = predict_scene(network, scene, index, steps, decoder_dtype)
+    seconds = time.perf_counter() - start
+    return score_scene(data_root, boxes_only, meshed, ground_truth(data_root, scene), rng, seconds)
+
+
+def score_scene(data_root: str | os.PathLike, detections: dict, prediction: dict, truth: dict,
+                rng: np.random.Generator, seconds: float = 0.0) -> SceneScores:
+    """One scene's SceneScores from its detections (boxes), its prediction (reconstruct's dict, with
+    meshes) and its ground_truth dict; rng draws the reconstruction's surface samples."""
+    pairs, _ = matched_reconstructions([prediction], [truth])
+    return SceneScores(
+        detections={key: detections[key] for key in ("boxes", "classes", "scores")},
+        truth={"boxes": truth["boxes"], "classes": truth["classes"]},
+        meshed_classes=np.asarray(prediction["classes"]),
+        meshed_scores=np.asarray(prediction["scores"]),
+        completion_overlaps=completion_overlaps(prediction, truth),
+        reconstruction=[(class_id, reconstruction_row(data_root, canonical, box, shape_id, rng))
+                        for class_id, canonical, box, shape_id in pairs],
+        seconds=seconds,
+    )
 
 
 # Completion and reconstruction mesh the detections scoring at least this: the ranking below it only
@@ -148,23 +193,22 @@ def ground_truth(data_root: str | os.PathLike, scene: Scene) -> dict:
             "meshes": meshes}
 
 
-def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predictions: list[dict], truths: list[dict],
-                     ap_mode: str, reconstruction: tuple[dict, dict, int, int] | None = None) -> dict:
-    """The metrics document from per-scene detections (boxes), predictions (reconstruct's dicts,
-    with meshes) and ground_truth dicts. reconstruction: reconstruction_summary's result when it is
-    already computed (it does not depend on the AP mode)."""
-    detection = evaluate_detections(detections, truths, IOU_THRESHOLDS, ap_mode)
-    completion = evaluate_completion(predictions, truths, IOU_THRESHOLDS, ap_mode)
-    if reconstruction is None:
-        reconstruction = reconstruction_summary(data_root, predictions, truths)
-    reconstruction, per_class, matched, total = reconstruction
+def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
+    """The metrics document from the SceneScores of a split's scenes."""
+    truths = [s.truth for s in scores]
+    detection = evaluate_detections([s.detections for s in scores], truths, IOU_THRESHOLDS, ap_mode)
+    completion = completion_ap([s.meshed_classes for s in scores], [s.meshed_scores for s in scores],
+                               [t["classes"] for t in truths], [s.completion_overlaps for s in scores],
+                               IOU_THRESHOLDS, ap_mode)
+    reconstruction, per_class = reconstruction_summary([row for s in scores for row in s.reconstruction])
     return {
         "ap_mode": ap_mode,
         "detection": _map_section(detection),
         "completion": _map_section(completion),
         "reconstruction": reconstruction,
         "reconstruction_per_class": per_class,
-        "counts": {"scenes": len(truths), "gt_objects": total, "reconstructed_objects": matched},
+        "counts": {"scenes": len(scores), "gt_objects": sum(len(t["boxes"]) for t in truths),
+                   "reconstructed_objects": sum(len(s.reconstruction) for s in scores)},
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
                   "completion_voxel_size_m": 0.047, "meshed_score_floor": MESH_SCORE_FLOOR},
     }
@@ -173,35 +217,35 @@ def assemble_metrics(data_root: str | os.PathLike, detections: list[dict], predi
 SURFACE_SAMPLES = 30_000  # per mesh, for Chamfer and F-score
 
 
-def reconstruction_summary(data_root: str | os.PathLike, predictions: list[dict], truths: list[dict]
-                           ) -> tuple[dict, dict, int, int]:
-    """Table-3 metrics averaged over the GT objects matched by a detection.
+def reconstruction_row(data_root: str | os.PathLike, canonical: trimesh.Trimesh, gt_box: np.ndarray, shape_id: str,
+                       rng: np.random.Generator) -> dict:
+    """Table-3 metrics of one matched object: its mesh in its box's canonical frame against the GT
+    shape `shape_id` (GT box (7,) for the diagonal)."""
+    gt_mesh = load_shape_mesh(data_root, shape_id)
+    # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
+    # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
+    gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
+    metrics = reconstruction_metrics(canonical, gt_mesh, gt_box[3:6], gt_surface, rng, SURFACE_SAMPLES)
+    metrics["fscore"] = metrics["fscore@0.01"]
+    samples = load_shape(data_root, shape_id)
+    metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
+    return metrics
+
+
+def reconstruction_summary(rows: list[tuple[int, dict]]) -> tuple[dict, dict]:
+    """Table-3 metrics averaged over the matched GT objects' rows (class id, reconstruction_row).
 
     -> (metrics, per class {name: {"objects", "iou_32", "chamfer_l1", "fscore"}} over the classes
-    with matched objects, matched, total).
+    with matched objects); metrics null when none matched.
     """
-    rng = np.random.default_rng(0)
-    rows = []
-    pairs, total = matched_reconstructions(predictions, truths)
-    for class_id, canonical, box, shape_id in pairs:
-        gt_mesh = load_shape_mesh(data_root, shape_id)
-        # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
-        # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
-        gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
-        metrics = reconstruction_metrics(canonical, gt_mesh, box[3:6], gt_surface, rng, SURFACE_SAMPLES)
-        metrics["fscore"] = metrics["fscore@0.01"]
-        samples = load_shape(data_root, shape_id)
-        metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
-        rows.append((class_id, metrics))
     if not rows:
-        return {key: None for key in RECONSTRUCTION_KEYS}, {}, 0, total
+        return {key: None for key in RECONSTRUCTION_KEYS}, {}
     per_class = {}
     for class_id in sorted({c for c, _ in rows}):
         of_class = [m for c, m in rows if c == class_id]
         per_class[CLASS_NAMES[class_id]] = {"objects": len(of_class), **{
             key: float(np.mean([m[key] for m in of_class])) for key in PER_CLASS_KEYS}}
-    return ({key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class, len(rows),
-            total)
+    return {key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class
 
 
 def matched_reconstructions(predictions: list[dict], truths: list[dict]

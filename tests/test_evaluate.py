@@ -90,6 +90,33 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     assert rec["chamfer_l1"] < 0.01
 
 
+def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monkeypatch):
+    """The evaluation holds one scene's meshes at a time, so a large split fits in memory."""
+    import gc
+    import weakref
+
+    data, weights, scenes = dataset
+    alive = []
+    truths = iter(scenes)
+
+    def predict(network, scene, index, steps, decoder_dtype):
+        gc.collect()
+        alive.append(sum(ref() is not None for ref in refs))
+        s = next(truths)
+        meshes = [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)]
+        refs.extend(weakref.ref(m) for m in meshes)
+        truth = {"boxes": s.boxes, "classes": s.box_classes.astype(np.int64), "scores": np.ones(s.num_objects),
+                 "proposals": np.arange(s.num_objects), "meshes": meshes}
+        return truth, truth
+
+    refs = []
+    monkeypatch.setattr("rfdnet.evaluate.predict_scene", predict)
+    assert _evaluate(tmp_path, data, weights) == 0
+    assert alive == [0, 0] and len(refs) == 4
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["completion"]["mAP@0.5"] == 1.0 and metrics["counts"]["reconstructed_objects"] == 4
+
+
 def test_a_split_without_objects_is_a_one_line_error(tmp_path, dataset, capsys):
     from rfdnet.data.scene import Scene, save_scene, scene_path, write_split
 

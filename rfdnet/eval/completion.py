@@ -34,6 +34,43 @@ def _solid_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, solid: Callable
     return voxel_set_iou(solid(mesh_a), solid(mesh_b))
 
 
+def completion_overlaps(prediction: dict, ground_truth: dict, voxel_size: float = COMPLETION_VOXEL_SIZE
+                        ) -> np.ndarray:
+    """Mesh IoU of each prediction of one scene with each same-class ground-truth mesh.
+
+    prediction: {"meshes": [trimesh in the scene frame] (P,), "classes": (P,)}; ground_truth: the
+    same with (G,). -> (P, G) float64, 0 across classes (never compared). Each mesh is voxelised
+    once, however many pairs it is in: the rows of one proposal's per-class detections share a mesh.
+    """
+    pred_classes, gt_classes = np.asarray(prediction["classes"]), np.asarray(ground_truth["classes"])
+    overlaps = np.zeros((len(pred_classes), len(gt_classes)))
+    voxels: dict[int, np.ndarray] = {}
+
+    def solid(mesh: trimesh.Trimesh) -> np.ndarray:
+        if id(mesh) not in voxels:
+            voxels[id(mesh)] = solid_voxels(mesh, voxel_size)
+        return voxels[id(mesh)]
+
+    for p, g in zip(*np.nonzero(pred_classes[:, None] == gt_classes[None, :])):
+        overlaps[p, g] = _solid_iou(prediction["meshes"][p], ground_truth["meshes"][g], solid)
+    return overlaps
+
+
+def completion_ap(pred_classes: list[np.ndarray], pred_scores: list[np.ndarray], gt_classes: list[np.ndarray],
+                  overlaps: list[np.ndarray], iou_thresholds: tuple[float, ...] = (0.25, 0.5), ap_mode: str = "voc07"
+                  ) -> dict[float, dict]:
+    """Completion mAP from each scene's completion_overlaps, so that a split's meshes need not be
+    held until all its scenes are ranked. Per scene: (P,), (P,), (G,), (P, G). -> as evaluate_completion."""
+    return evaluate_instances(
+        [np.asarray(c, dtype=np.int64) for c in pred_classes],
+        [np.asarray(s, dtype=np.float64) for s in pred_scores],
+        [np.asarray(c, dtype=np.int64) for c in gt_classes],
+        lambda scene, pred_idx, gt_idx: overlaps[scene][np.ix_(pred_idx, gt_idx)],
+        iou_thresholds,
+        ap_mode,
+    )
+
+
 def evaluate_completion(
     predictions: list[dict],
     ground_truths: list[dict],
@@ -48,23 +85,8 @@ def evaluate_completion(
     (rfdnet.eval.ap): each prediction takes its best same-class ground-truth mesh by IoU.
     -> {threshold: {"mAP", "AP", "AR"}}.
     """
-    voxels: dict[int, np.ndarray] = {}  # each mesh voxelised once, however many pairs it is in
-
-    def solid(mesh: trimesh.Trimesh) -> np.ndarray:
-        if id(mesh) not in voxels:
-            voxels[id(mesh)] = solid_voxels(mesh, voxel_size)
-        return voxels[id(mesh)]
-
-    def overlap(scene: int, pred_idx: np.ndarray, gt_idx: np.ndarray) -> np.ndarray:
-        pred_meshes, gt_meshes = predictions[scene]["meshes"], ground_truths[scene]["meshes"]
-        return np.array([[_solid_iou(pred_meshes[p], gt_meshes[g], solid) for g in gt_idx] for p in pred_idx]
-                        ).reshape(len(pred_idx), len(gt_idx))
-
-    return evaluate_instances(
-        [np.asarray(p["classes"], dtype=np.int64) for p in predictions],
-        [np.asarray(p["scores"], dtype=np.float64) for p in predictions],
-        [np.asarray(g["classes"], dtype=np.int64) for g in ground_truths],
-        overlap,
-        iou_thresholds,
-        ap_mode,
+    return completion_ap(
+        [p["classes"] for p in predictions], [p["scores"] for p in predictions], [g["classes"] for g in ground_truths],
+        [completion_overlaps(p, g, voxel_size) for p, g in zip(predictions, ground_truths)],
+        iou_thresholds, ap_mode,
     )
