@@ -15,7 +15,6 @@ column says how much the boxes and how much the shapes hold back.
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
@@ -27,6 +26,7 @@ from rfdnet.eval.completion import mesh_iou
 from rfdnet.evaluate import as_prediction, best_detections, canonical_mesh, ground_truth
 from rfdnet.fileio import write_text
 from rfdnet.model.rfdnet import place_mesh
+from split_args import split_parser
 
 MIN_BOX_IOU = 0.25
 
@@ -65,13 +65,8 @@ def table(rows: np.ndarray) -> list[str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", action="append", required=True)
-    parser.add_argument("--data", required=True)
-    parser.add_argument("--split", default="val")
-    parser.add_argument("--max-scenes", type=int, default=12)
+    parser = split_parser(__doc__.splitlines()[0], max_scenes=12, out="docs/results/box_or_shape.md")
     parser.add_argument("--resolution", type=int, default=64)
-    parser.add_argument("--out", default="docs/results/box_or_shape.md")
     args = parser.parse_args()
     scene_ids = read_split(args.data, args.split)[:args.max_scenes]
     lines = ["# Box or shape: what keeps a mesh from its ground truth", "",

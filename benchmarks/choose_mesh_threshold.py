@@ -18,7 +18,6 @@ completion AP@0.5 true positive, since a level good at 32³ in the box need not 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import time
 
@@ -33,6 +32,7 @@ from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.evaluate import (RECONSTRUCTION_MIN_IOU, as_prediction, best_detections, ground_truth,
                              matched_reconstructions)
 from rfdnet.fileio import write_text
+from split_args import split_parser
 
 
 def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], gt_meshes: dict[str, trimesh.Trimesh],
@@ -64,14 +64,10 @@ def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], g
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", required=True)
-    parser.add_argument("--data", required=True)
-    parser.add_argument("--split", default="val")
-    parser.add_argument("--max-scenes", type=int, default=20)
+    parser = split_parser(__doc__.splitlines()[0], max_scenes=20, out="docs/results/mesh_threshold.md",
+                          many_weights=False)
     parser.add_argument("--resolution", type=int, default=64)
     parser.add_argument("--thresholds", default="0.4,0.5,0.6,0.7,0.8")
-    parser.add_argument("--out", default="docs/results/mesh_threshold.md")
     args = parser.parse_args()
     thresholds = [float(t) for t in args.thresholds.split(",")]
     model = load_model(args.weights)

@@ -98,6 +98,11 @@ class ShapeConfig:
     num_queries: int = 2048  # occupancy queries per object in training: half inside, half outside
     lambda_seg: float = 100.0  # λ_seg, foreground segmentation inside L_shape
     lambda_shape: float = 5e-3  # λ in L = L_box + λ L_shape
+    # Not in the paper: in training, the proposal feature reaches the skip-propagation encoder for all
+    # but this share of the kept proposals (zeroed for the others), so that the code learns from the
+    # points too. Tried and not shipped (docs/results/shape.md): the encoder then read its points,
+    # and scored lower.
+    feature_dropout: float = 0.0
     # Not in the paper: a box residual regressed from each proposal's points (rfdnet.model.box_refiner),
     # trained inside L_shape with weight lambda_refine and Adam rate refiner_lr in every shape stage;
     # the meshes are placed by the refined boxes.
@@ -116,6 +121,8 @@ class ShapeConfig:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
         if not all(0.0 < t < 1.0 for t in levels):
             raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
+        if not 0.0 <= self.feature_dropout < 1.0:
+            raise InputError(f"shape: feature_dropout must lie in [0, 1), got {self.feature_dropout}")
         if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
             raise InputError(f"shape: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
                              f"got {len(self.mesh_class_thresholds)}")

@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 import torch
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
@@ -11,6 +12,7 @@ from rfdnet.data.dataset import SceneDataset, collate
 from rfdnet.data.scene import Scene, load_shape_mesh, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.data.synth.furniture import make_furniture
+from rfdnet.errors import InputError
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.geometry.transforms import canonical_to_scene
@@ -68,6 +70,32 @@ def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
     assert not frozen.detector.training and frozen.decoder.training
     shape_loss(frozen(batch["points"], batch), SHAPE.lambda_seg)[0].backward()
     assert all(p.grad is None for p in frozen.detector.parameters())
+
+
+def test_feature_dropout_hides_the_proposal_feature_from_the_encoder_in_training_only(tmp_path, one_thread):
+    _write_room(tmp_path)
+    batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
+    torch.manual_seed(0)
+    config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, feature_dropout=0.5))
+    model = RfDNet(config, REFERENCE_MEAN_SIZES)
+    seen = {}
+
+    def record(module, args):
+        seen[module.training] = args[1]
+
+    model.encoder.register_forward_pre_hook(record)
+    model.train()
+    model(batch["points"], batch)
+    zeroed = (seen[True] == 0).all(dim=1)
+    assert 0 < zeroed.sum() < len(zeroed)  # 16 proposals, each dropped with probability 0.5
+    # The rows kept are the detector's features, not zeroed.
+    assert (seen[True][~zeroed] != 0).any(dim=1).all()
+    model.eval()
+    with torch.no_grad():
+        model(batch["points"], batch)
+    assert not (seen[False] == 0).all(dim=1).any()
+    with pytest.raises(InputError, match="feature_dropout"):
+        dataclasses.replace(SHAPE, feature_dropout=1.0)
 
 
 def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
