@@ -15,6 +15,7 @@ Points per scene: the config's num_points, drawn with a fixed seed.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import time
@@ -132,6 +133,10 @@ def score_split(network: RfDNet, data_root: str | os.PathLike, split: str, steps
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
         scores.append(_predict_and_score(network, data_root, scene, index, steps, decoder_dtype, rng))
+        # A trimesh mesh sits in reference cycles (its caches point back at it), so only the cyclic
+        # collector frees it; that runs by object counts, not bytes, and a room's meshes are few
+        # objects holding much memory.
+        gc.collect()
     if not any(len(s.truth["boxes"]) for s in scores):
         raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
     return scores
