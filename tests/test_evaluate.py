@@ -91,8 +91,8 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
 
 
 def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monkeypatch):
-    """The evaluation holds one scene's meshes at a time, so a large split fits in memory."""
-    import gc
+    """The evaluation holds one scene's meshes at a time, so a large split fits in memory. No
+    gc.collect() here: the evaluation itself has to free the meshes' reference cycles."""
     import weakref
 
     data, weights, scenes = dataset
@@ -100,7 +100,6 @@ def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monke
     truths = iter(scenes)
 
     def predict(network, scene, index, steps, decoder_dtype):
-        gc.collect()
         alive.append(sum(ref() is not None for ref in refs))
         s = next(truths)
         meshes = [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)]
