@@ -29,8 +29,7 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.reconstruction import voxel_iou
-from rfdnet.evaluate import (RECONSTRUCTION_MIN_IOU, as_prediction, best_detections, ground_truth,
-                             matched_reconstructions)
+from rfdnet.evaluate import as_prediction, ground_truth, matched_reconstructions
 from rfdnet.fileio import write_text
 from split_args import split_parser
 
@@ -44,16 +43,14 @@ def score_threshold(model: Predictor, scenes: list[Scene], truths: list[dict], g
     # One level for every class, whatever levels the weights carry.
     model.network.config.shape = dataclasses.replace(model.network.config.shape, mesh_threshold=threshold,
                                                      mesh_class_thresholds=())
-    predictions = []
-    for scene in scenes:
-        objects = [o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None]
-        predictions.append(as_prediction(objects))
-    pairs, _ = matched_reconstructions(predictions, truths)
-    ious = [(class_id, voxel_iou(mesh, gt_meshes[shape_id], 32)) for class_id, mesh, _, shape_id in pairs]
-    # The same objects in the scene frame, as completion AP scores them (4.7 cm voxels, IoU >= 0.5).
-    scene_ious = [(int(truth["classes"][g]), mesh_iou(pred["meshes"][best], truth["meshes"][g]))
-                  for pred, truth in zip(predictions, truths)
-                  for g, best, _ in best_detections(pred, truth, RECONSTRUCTION_MIN_IOU)]
+    ious, scene_ious = [], []
+    for scene, truth in zip(scenes, truths):
+        pred = as_prediction([o for o in model.predict(scene.points, resolution=resolution) if o.mesh is not None])
+        for g, best, canonical in matched_reconstructions(pred, truth):
+            class_id = int(truth["classes"][g])
+            ious.append((class_id, voxel_iou(canonical, gt_meshes[truth["shape_ids"][g]], 32)))
+            # The same object in the scene frame, as completion AP scores it (4.7 cm voxels, IoU >= 0.5).
+            scene_ious.append((class_id, mesh_iou(pred["meshes"][best], truth["meshes"][g])))
     present = sorted({k for k, _ in ious})
     per_class = {CLASS_NAMES[c]: float(np.mean([v for k, v in ious if k == c])) for c in present}
     scene_share = {CLASS_NAMES[c]: float(np.mean([v >= 0.5 for k, v in scene_ious if k == c])) for c in present}

@@ -16,16 +16,14 @@ nothing in the third.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import torch
 
 from rfdnet.data.dataset import SceneDataset, collate
 from rfdnet.fileio import write_text
-from rfdnet.model.detector import decode_boxes
-from rfdnet.model.losses import objectness_targets
-from rfdnet.model.rfdnet import RfDNet, take_rows
-from rfdnet.model.transformer import objectness_dropout
+from rfdnet.model.rfdnet import RfDNet
 from rfdnet.weights import load_weights
 from split_args import split_parser
 
@@ -36,39 +34,47 @@ COLUMNS = ("own points and feature", "another room's points", "another room's fe
 @torch.no_grad()
 def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposals: int
             ) -> tuple[list[float], int]:
-    """-> (occupancy IoU per COLUMNS entry over the positive kept proposals, their number)."""
+    """-> (occupancy IoU per COLUMNS entry over the positive kept proposals, their number).
+
+    Each column runs the network's own training-path forward in eval mode, with a hook on the
+    encoder that swaps the points (and their foreground mask) or the features between rooms.
+    """
+    network.config.shape = dataclasses.replace(network.config.shape, num_proposals=num_proposals)
     config = network.config
     dataset = SceneDataset(data, split, config.data.num_points, augment=False,
                            mean_sizes=network.detector.mean_sizes.cpu().numpy(), num_queries=config.shape.num_queries)
     count = min(max_scenes, len(dataset))
     if count < 2:
         raise SystemExit(f"{data}: split {split!r} needs at least 2 rooms")
+
+    def previous_room(n: int) -> torch.Tensor:
+        """Of the n = rooms x num_proposals kept proposals, the same slot in the previous room."""
+        return torch.roll(torch.arange(n), num_proposals)
+
+    def other_points(module, args):
+        points, features, foreground = args
+        other = previous_room(len(points))
+        return points[other], features, foreground[other]
+
+    def other_features(module, args):
+        points, features, foreground = args
+        return points, features[previous_room(len(points))], foreground
+
     inter, union, objects = [0] * len(COLUMNS), [0] * len(COLUMNS), 0
     for start in range(0, count, BATCH):
         batch = collate([dataset[i] for i in range(start, min(start + BATCH, count))])
         if len(batch["points"]) < 2:
             break  # a last batch of one room has no other room to swap with
-        points = batch["points"][..., :3]
-        out = network.detector(batch["points"])
-        keep = objectness_dropout(torch.softmax(out["objectness_logits"], -1)[..., 1], num_proposals)
-        boxes, features = take_rows(decode_boxes(out), keep), take_rows(out["proposal_features"].transpose(1, 2), keep)
-        label, _, assignment = objectness_targets(take_rows(out["aggregated_xyz"], keep), batch["center_label"],
-                                                  batch["box_label_mask"].float(), config.detector)
-        b, p = keep.shape
-        aligned = network.group_align(points, boxes)[0].reshape(b * p, -1, 3)
-        features = features.reshape(b * p, -1)
-        other = torch.roll(torch.arange(b * p), p)  # the same slot in the previous room
-        queries = take_rows(batch["occupancy_points"], assignment).reshape(b * p, -1, 3)
-        inside = (take_rows(batch["occupancies"], assignment) > 0.5).reshape(b * p, -1)
-        positive = label.reshape(-1).bool()
-        objects += int(positive.sum())
-        for k, (pts, feats) in enumerate(((aligned, features), (aligned[other], features),
-                                          (aligned, features[other]))):
-            foreground = network.denoiser(pts).argmax(-1) == 1
-            code = network.encoder(pts, feats, foreground)
-            predicted = network.decoder(queries, code.new_zeros(b * p, config.shape.latent_dim), code) > 0
+        for k, hook in enumerate((None, other_points, other_features)):
+            handle = network.encoder.register_forward_pre_hook(hook) if hook else None
+            out = network(batch["points"], batch)
+            if handle:
+                handle.remove()
+            positive = out["shape_positive"].bool()
+            predicted, inside = out["occupancy_logits"] > 0, out["occupancy_labels"] > 0.5
             inter[k] += int((predicted & inside)[positive].sum())
             union[k] += int((predicted | inside)[positive].sum())
+        objects += int(positive.sum())
     return [i / max(u, 1) for i, u in zip(inter, union)], objects
 
 

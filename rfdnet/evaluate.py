@@ -155,15 +155,15 @@ def score_scene(data_root: str | os.PathLike, detections: dict, prediction: dict
                 rng: np.random.Generator, seconds: float = 0.0) -> SceneScores:
     """One scene's SceneScores from its detections (boxes), its prediction (reconstruct's dict, with
     meshes) and its ground_truth dict; rng draws the reconstruction's surface samples."""
-    pairs, _ = matched_reconstructions([prediction], [truth])
     return SceneScores(
         detections={key: detections[key] for key in ("boxes", "classes", "scores")},
         truth={"boxes": truth["boxes"], "classes": truth["classes"]},
         meshed_classes=np.asarray(prediction["classes"]),
         meshed_scores=np.asarray(prediction["scores"]),
         completion_overlaps=completion_overlaps(prediction, truth),
-        reconstruction=[(class_id, reconstruction_row(data_root, canonical, box, shape_id, rng))
-                        for class_id, canonical, box, shape_id in pairs],
+        reconstruction=[(int(truth["classes"][g]),
+                         reconstruction_row(data_root, canonical, truth["boxes"][g], truth["shape_ids"][g], rng))
+                        for g, _, canonical in matched_reconstructions(prediction, truth)],
         seconds=seconds,
     )
 
@@ -253,18 +253,11 @@ def reconstruction_summary(rows: list[tuple[int, dict]]) -> tuple[dict, dict]:
     return {key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class
 
 
-def matched_reconstructions(predictions: list[dict], truths: list[dict]
-                            ) -> tuple[list[tuple[int, trimesh.Trimesh, np.ndarray, str]], int]:
-    """The reconstruction matching (RECONSTRUCTION_RULE): -> ([(class id, the detection's mesh in
-    its box's canonical frame, the GT box (7,), the GT shape id)] over matched GT objects, number
-    of GT objects)."""
-    pairs, total = [], 0
-    for pred, gt in zip(predictions, truths):
-        total += len(gt["boxes"])
-        for g, best, _ in best_detections(pred, gt, RECONSTRUCTION_MIN_IOU):
-            pairs.append((int(gt["classes"][g]), canonical_mesh(pred["meshes"][best], pred["boxes"][best]),
-                          gt["boxes"][g], gt["shape_ids"][g]))
-    return pairs, total
+def matched_reconstructions(prediction: dict, truth: dict) -> list[tuple[int, int, trimesh.Trimesh]]:
+    """The reconstruction matching (RECONSTRUCTION_RULE) in one scene: -> [(GT index, detection index,
+    the detection's mesh in its box's canonical frame)] over the matched GT objects."""
+    return [(g, best, canonical_mesh(prediction["meshes"][best], prediction["boxes"][best]))
+            for g, best, _ in best_detections(prediction, truth, RECONSTRUCTION_MIN_IOU)]
 
 
 def as_prediction(objects: list[DetectedObject]) -> dict:

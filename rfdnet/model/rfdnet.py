@@ -28,7 +28,7 @@ from rfdnet.model.shape import Denoiser, LatentEncoder, OccupancyDecoder, SkipPr
 from rfdnet.model.transformer import GroupAndAlign, cluster_points, objectness_dropout
 
 
-def take_rows(x: Tensor, index: Tensor) -> Tensor:
+def _take(x: Tensor, index: Tensor) -> Tensor:
     """Rows of x along dim 1. x: (B, K, ...), index: (B, N) -> (B, N, ...)."""
     return x.gather(1, index.view(*index.shape, *([1] * (x.dim() - 2))).expand(-1, -1, *x.shape[2:]))
 
@@ -142,12 +142,12 @@ class RfDNet(nn.Module):
         objectness = F.softmax(out["objectness_logits"], dim=-1)[..., 1]
         keep = objectness_dropout(objectness.detach(), sc.num_proposals)
         # Box parameters reach the shape branch as a fixed frame; (ΔR, Δc) learns the correction.
-        boxes = take_rows(decode_boxes(out), keep).detach()
-        features = take_rows(out["proposal_features"].transpose(1, 2), keep)
+        boxes = _take(decode_boxes(out), keep).detach()
+        features = _take(out["proposal_features"].transpose(1, 2), keep)
         # The refiner below reads the proposal features whole; only the encoder sees them dropped.
         enc = self.encode(points[..., :3], boxes, self._dropped_features(features))
 
-        label, _, assignment = objectness_targets(take_rows(out["aggregated_xyz"], keep), targets["center_label"],
+        label, _, assignment = objectness_targets(_take(out["aggregated_xyz"], keep), targets["center_label"],
                                                   targets["box_label_mask"].float(), self.config.detector)
         b, p = keep.shape
         instance = targets["instance_ids"].gather(1, enc["cluster_index"].reshape(b, -1)).reshape(b, p, -1)
@@ -158,8 +158,8 @@ class RfDNet(nn.Module):
             seg_labels=(instance == assignment.unsqueeze(-1)).long(),
         )
         if occupancy:
-            queries = take_rows(targets["occupancy_points"], assignment)
-            occupancies = take_rows(targets["occupancies"], assignment)
+            queries = _take(targets["occupancy_points"], assignment)
+            occupancies = _take(targets["occupancies"], assignment)
             flat_q, flat_o = queries.reshape(b * p, -1, 3), occupancies.reshape(b * p, -1)
             code = enc["code"].reshape(b * p, -1)
             mean, log_std = self.latent_encoder(flat_q, flat_o, code)
@@ -172,7 +172,7 @@ class RfDNet(nn.Module):
                 latent_log_std=log_std.reshape(b, p, -1),
             )
         if self.box_refiner is not None:
-            target, heading_valid = refinement_targets(boxes, take_rows(targets["boxes"], assignment))
+            target, heading_valid = refinement_targets(boxes, _take(targets["boxes"], assignment))
             out.update(refinement=self.refinement(points[..., :3], boxes, features, enc), refinement_targets=target,
                        refinement_heading_valid=heading_valid)
         return out
@@ -239,8 +239,8 @@ class RfDNet(nn.Module):
         (P,) indices into K -> (their boxes (1, P, 7), refined with box refinement; encode()'s dict).
         """
         index = torch.as_tensor(proposals, device=points.device)[None]
-        chosen = take_rows(boxes, index)
-        features = take_rows(proposal_features.transpose(1, 2), index)
+        chosen = _take(boxes, index)
+        features = _take(proposal_features.transpose(1, 2), index)
         encoded = self.encode(points[..., :3], chosen, features)
         if self.box_refiner is not None:
             chosen = apply_refinement(chosen, self.refinement(points[..., :3], chosen, features, encoded))
