@@ -38,6 +38,7 @@ from rfdnet.model.shape import OccupancyDecoder, SkipPropagationEncoder
 
 MIN_POINTS = 16  # objects seen by fewer scan points are left out, as a detector would miss them
 INPUTS = ("partial", "jittered", "complete")
+LATENT_DIM = 32  # the paper's; z stays 0 here, so only the decoder's shape of fc_z depends on it
 
 
 def jitter_box(box: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -119,7 +120,7 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
     """-> ([(step, val IoU)], training-set IoU at the end, seconds)."""
     torch.manual_seed(args.seed)
     encoder = SkipPropagationEncoder(0, args.code_dim, args.encoder_hidden)
-    decoder = OccupancyDecoder(args.code_dim, 32, width)
+    decoder = OccupancyDecoder(args.code_dim, LATENT_DIM, width)
     optimizer = torch.optim.Adam([*encoder.parameters(), *decoder.parameters()], lr=args.lr)
     generator = torch.Generator().manual_seed(args.seed)
     curve, start = [], time.perf_counter()
@@ -128,7 +129,7 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
         queries, labels = balanced_batch(train, index, args.num_queries, generator)
         pts = train["points"][index]
         code = encoder(pts, pts.new_zeros(len(pts), 0), None)
-        logits = decoder(queries, code.new_zeros(len(pts), 32), code)
+        logits = decoder(queries, code.new_zeros(len(pts), decoder.latent_dim), code)
         loss = F.binary_cross_entropy_with_logits(logits, labels)
         optimizer.zero_grad()
         loss.backward()
@@ -171,6 +172,7 @@ def main() -> None:
               f"{args.batch} objects x {args.num_queries} queries per step, Adam at {args.lr}. Validation occupancy "
               "IoU (logit 0, one fixed balanced draw of queries per object) by training step; the last column: "
               "the same on as many training objects.", ""]
+    # One input set in memory at a time (about 1 GB of stored queries for 480 rooms).
     rows, loaded = [], {}
     for source, width in runs:
         if source not in loaded:
