@@ -122,6 +122,8 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
     encoder = SkipPropagationEncoder(0, args.code_dim, args.encoder_hidden)
     decoder = OccupancyDecoder(args.code_dim, LATENT_DIM, width)
     optimizer = torch.optim.Adam([*encoder.parameters(), *decoder.parameters()], lr=args.lr)
+    # Halved every --lr-step steps, as the paper halves its rate every 80 epochs; 0 keeps it constant.
+    schedule = torch.optim.lr_scheduler.StepLR(optimizer, args.lr_step or args.steps + 1, gamma=0.5)
     generator = torch.Generator().manual_seed(args.seed)
     curve, start = [], time.perf_counter()
     for step in range(1, args.steps + 1):
@@ -134,6 +136,7 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
+        schedule.step()
         if step % args.eval_every == 0 or step == args.steps:
             curve.append((step, occupancy_iou(encoder, decoder, val, args.batch)))
             print(f"  width {width} step {step}: loss {loss.item():.4f}, val IoU {curve[-1][1]:.3f}", flush=True)
@@ -154,6 +157,7 @@ def main() -> None:
     parser.add_argument("--code-dim", type=int, default=256)
     parser.add_argument("--encoder-hidden", type=int, default=128)
     parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--lr-step", type=int, default=0, help="halve the rate every this many steps (0: never)")
     parser.add_argument("--max-scenes", type=int, default=480, help="training rooms (validation: a quarter)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="docs/results/decoder_capacity.md")
@@ -169,7 +173,8 @@ def main() -> None:
         f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name != "out")
     header = ["# Encoder and decoder on oracle inputs", "", f"`{command}`", "",
               f"Encoder hidden {args.encoder_hidden}, code {args.code_dim}, {args.num_points} input points per object, "
-              f"{args.batch} objects x {args.num_queries} queries per step, Adam at {args.lr}. Validation occupancy "
+              f"{args.batch} objects x {args.num_queries} queries per step, Adam at {args.lr}"
+              + (f", halved every {args.lr_step} steps" if args.lr_step else "") + ". Validation occupancy "
               "IoU (logit 0, one fixed balanced draw of queries per object) by training step; the last column: "
               "the same on as many training objects.", ""]
     # One input set in memory at a time (about 1 GB of stored queries for 480 rooms).
