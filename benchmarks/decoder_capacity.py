@@ -98,9 +98,10 @@ def balanced_batch(objects: dict[str, torch.Tensor], index: torch.Tensor, num_qu
 
 
 @torch.no_grad()
-def occupancy_iou(encoder: SkipPropagationEncoder, decoder: OccupancyDecoder, objects: dict[str, torch.Tensor],
-                  batch: int) -> float:
-    """Occupancy IoU at logit 0 over the objects' fixed balanced queries, eval mode, z = 0."""
+def pooled_occupancy_iou(encoder: SkipPropagationEncoder, decoder: OccupancyDecoder,
+                         objects: dict[str, torch.Tensor], batch: int) -> float:
+    """Occupancy IoU at logit 0, intersections and unions summed over the objects (not a mean of
+    per-object IoUs), over the objects' fixed balanced queries, eval mode, z = 0."""
     encoder.eval(), decoder.eval()
     inter = union = 0
     for lo in range(0, len(objects["points"]), batch):
@@ -138,10 +139,10 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
         optimizer.step()
         schedule.step()
         if step % args.eval_every == 0 or step == args.steps:
-            curve.append((step, occupancy_iou(encoder, decoder, val, args.batch)))
+            curve.append((step, pooled_occupancy_iou(encoder, decoder, val, args.batch)))
             print(f"  width {width} step {step}: loss {loss.item():.4f}, val IoU {curve[-1][1]:.3f}", flush=True)
     seen = {name: value[: len(val["points"])] for name, value in train.items()}
-    return curve, occupancy_iou(encoder, decoder, seen, args.batch), time.perf_counter() - start
+    return curve, pooled_occupancy_iou(encoder, decoder, seen, args.batch), time.perf_counter() - start
 
 
 def main() -> None:
