@@ -2,6 +2,7 @@
 
     python benchmarks/decoder_capacity.py --data DIR [--runs partial:128,partial:256,jittered:128,complete:128]
         [--steps 1000] [--batch 16] [--max-scenes 480] [--out docs/results/decoder_capacity.md]
+        [--save ORACLE.pt [--force]]
 
 RfD-Net's shape branch sees each object through its detection: the cluster points in the proposal's
 box frame (group & align), the denoiser's foreground mask and the detector's proposal feature. This
@@ -17,13 +18,15 @@ training split's ground-truth objects, fed one of
 and reports the occupancy IoU at logit 0 on the validation split's objects, on the training
 queries' distribution (half inside, half outside), as training goes. Same optimiser (Adam), rate and
 queries per object for every run (`--runs`, inputs:decoder width); only the decoder width and the
-inputs change.
+inputs change. `--save` keeps the trained encoder and decoder of a single run, which
+benchmarks/oracle_shape_init.py puts into a network.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -31,7 +34,7 @@ import torch.nn.functional as F
 
 from rfdnet.data.dataset import occupancy_targets, sample_indices
 from rfdnet.data.scene import load_scene, load_shape, read_split, scene_path
-from rfdnet.fileio import write_text
+from rfdnet.fileio import atomic_path, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import rotz, scene_to_canonical
 from rfdnet.model.shape import OccupancyDecoder, SkipPropagationEncoder
@@ -117,8 +120,8 @@ def pooled_occupancy_iou(encoder: SkipPropagationEncoder, decoder: OccupancyDeco
 
 
 def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], width: int, args: argparse.Namespace
-              ) -> tuple[list[tuple[int, float]], float, float]:
-    """-> ([(step, val IoU)], training-set IoU at the end, seconds)."""
+              ) -> tuple[list[tuple[int, float]], float, float, dict[str, dict[str, torch.Tensor]]]:
+    """-> ([(step, val IoU)], training-set IoU at the end, seconds, {"encoder", "decoder": state dicts})."""
     torch.manual_seed(args.seed)
     encoder = SkipPropagationEncoder(0, args.code_dim, args.encoder_hidden)
     decoder = OccupancyDecoder(args.code_dim, LATENT_DIM, width)
@@ -142,7 +145,8 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
             curve.append((step, pooled_occupancy_iou(encoder, decoder, val, args.batch)))
             print(f"  width {width} step {step}: loss {loss.item():.4f}, val IoU {curve[-1][1]:.3f}", flush=True)
     seen = {name: value[: len(val["points"])] for name, value in train.items()}
-    return curve, pooled_occupancy_iou(encoder, decoder, seen, args.batch), time.perf_counter() - start
+    return (curve, pooled_occupancy_iou(encoder, decoder, seen, args.batch), time.perf_counter() - start,
+            {"encoder": encoder.state_dict(), "decoder": decoder.state_dict()})
 
 
 def main() -> None:
@@ -162,6 +166,9 @@ def main() -> None:
     parser.add_argument("--max-scenes", type=int, default=480, help="training rooms (validation: a quarter)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="docs/results/decoder_capacity.md")
+    parser.add_argument("--save", help="write the trained encoder and decoder here (torch.save; one run only), "
+                                       "e.g. for benchmarks/oracle_shape_init.py")
+    parser.add_argument("--force", action="store_true", help="overwrite --save")
     args = parser.parse_args()
     try:
         runs = [(source, int(width)) for source, width in (run.split(":") for run in args.runs.split(","))]
@@ -169,9 +176,14 @@ def main() -> None:
         raise SystemExit(f"--runs: expected inputs:width pairs such as partial:128, got {args.runs!r}") from None
     if any(source not in INPUTS for source, _ in runs):
         raise SystemExit(f"--runs: inputs must be one of {', '.join(INPUTS)}, got {args.runs!r}")
+    if args.save is not None:
+        if len(runs) != 1:
+            raise SystemExit(f"--save keeps one run's weights: got {len(runs)} runs")
+        if Path(args.save).exists() and not args.force:
+            raise SystemExit(f"{args.save}: exists (pass --force to overwrite)")
 
     command = "python benchmarks/decoder_capacity.py " + " ".join(
-        f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name != "out")
+        f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name not in ("out", "save", "force"))
     header = ["# Encoder and decoder on oracle inputs", "", f"`{command}`", "",
               f"Encoder hidden {args.encoder_hidden}, code {args.code_dim}, {args.num_points} input points per object, "
               f"{args.batch} objects x {args.num_queries} queries per step, Adam at {args.lr}"
@@ -189,7 +201,11 @@ def main() -> None:
                                             args.num_queries, rng))}
         train, val = loaded[source]
         print(f"{source}: {len(train['points'])} training objects, {len(val['points'])} validation objects", flush=True)
-        curve, seen_iou, seconds = train_one(train, val, width, args)
+        curve, seen_iou, seconds, state = train_one(train, val, width, args)
+        if args.save is not None:
+            with atomic_path(args.save) as tmp:
+                torch.save({**state, "inputs": source, "width": width, "code_dim": args.code_dim,
+                            "encoder_hidden": args.encoder_hidden}, tmp)
         rows.append(f"| {source} | {val['box_iou'].mean():.2f} | {width} | {len(train['points'])} / {len(val['points'])} | "
                     + " | ".join(f"{v:.3f}" for _, v in curve) + f" | {seen_iou:.3f} | {seconds:.0f} |")
         # The table so far, so that a long run stopped early keeps what it measured.
