@@ -11,7 +11,9 @@ queries, eval mode, z = 0), the occupancy IoU of the decoder's predictions when 
 - another room's points (the same slot of the previous batch row), its own feature;
 - its own points, another room's feature.
 A code that ignores its points loses nothing in the second column; one that ignores the feature,
-nothing in the third.
+nothing in the third. The last column: the mean Frobenius norm of group & align's learned ΔR over
+the kept proposals, beside R^-1's sqrt(3) = 1.73; a ΔR far above that leaves the points in a frame
+that no longer follows the box's heading.
 """
 
 from __future__ import annotations
@@ -33,11 +35,13 @@ COLUMNS = ("own points and feature", "another room's points", "another room's fe
 
 @torch.no_grad()
 def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposals: int
-            ) -> tuple[list[float], int]:
-    """-> (occupancy IoU per COLUMNS entry over the positive kept proposals, their number).
+            ) -> tuple[list[float], int, float]:
+    """-> (occupancy IoU per COLUMNS entry over the positive kept proposals, their number, the mean
+    Frobenius norm of ΔR over all kept proposals).
 
     Each column runs the network's own training-path forward in eval mode, with a hook on the
-    encoder that swaps the points (and their foreground mask) or the features between rooms.
+    encoder that swaps the points (and their foreground mask) or the features between rooms; the
+    first also records group & align's ΔR.
     """
     network.config.shape = dataclasses.replace(network.config.shape, num_proposals=num_proposals)
     config = network.config
@@ -60,6 +64,13 @@ def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposa
         points, features, foreground = args
         return points, features[previous_room(len(points))], foreground
 
+    delta_norms, correction = [], network.group_align.correction
+
+    def keep_delta_norm(local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        delta_rot, delta_center = correction(local)
+        delta_norms.append(delta_rot.flatten(-2).norm(dim=-1).flatten())
+        return delta_rot, delta_center
+
     inter, union, objects = [0] * len(COLUMNS), [0] * len(COLUMNS), 0
     for start in range(0, count, BATCH):
         batch = collate([dataset[i] for i in range(start, min(start + BATCH, count))])
@@ -67,6 +78,7 @@ def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposa
             break  # a last batch of one room has no other room to swap with
         for k, hook in enumerate((None, other_points, other_features)):
             handle = network.encoder.register_forward_pre_hook(hook) if hook else None
+            network.group_align.correction = correction if hook else keep_delta_norm
             out = network(batch["points"], batch)
             if handle:
                 handle.remove()
@@ -75,7 +87,7 @@ def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposa
             inter[k] += int((predicted & inside)[positive].sum())
             union[k] += int((predicted | inside)[positive].sum())
         objects += int(positive.sum())
-    return [i / max(u, 1) for i, u in zip(inter, union)], objects
+    return [i / max(u, 1) for i, u in zip(inter, union)], objects, torch.cat(delta_norms).mean().item()
 
 
 def main() -> None:
@@ -90,13 +102,14 @@ def main() -> None:
              f"{args.num_proposals} proposals of each room by objectness, the positive ones (near a ground-truth centre) scored. "
              "Occupancy IoU of the decoder (eval mode, z = 0) on each assigned ground-truth shape's stored "
              "queries, with the encoder fed its own points and feature, another room's points, or another "
-             "room's feature.", "",
-             "| weights | proposals | " + " | ".join(COLUMNS) + " |", "|---|---:|" + "---:|" * len(COLUMNS)]
+             "room's feature. Last: the mean Frobenius norm of the learned ΔR (R^-1's: 1.73).", "",
+             "| weights | proposals | " + " | ".join(COLUMNS) + " | ‖ΔR‖ |", "|---|---:|" + "---:|" * (len(COLUMNS) + 1)]
     for weights in args.weights:
         start = time.perf_counter()
         torch.manual_seed(0)
-        ious, objects = measure(load_weights(weights), args.data, args.split, args.max_scenes, args.num_proposals)
-        lines.append(f"| `{weights}` | {objects} | " + " | ".join(f"{v:.3f}" for v in ious) + " |")
+        ious, objects, delta = measure(load_weights(weights), args.data, args.split, args.max_scenes,
+                                       args.num_proposals)
+        lines.append(f"| `{weights}` | {objects} | " + " | ".join(f"{v:.3f}" for v in ious) + f" | {delta:.2f} |")
         print(lines[-1], f"({time.perf_counter() - start:.0f} s)", flush=True)
     write_text(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")

@@ -88,6 +88,10 @@ class ShapeConfig:
     group_radius: float = 1.0  # r of group & align
     group_points: int = 1024  # M_p points per cluster
     align_hidden: int = 128  # MLP1 / MLP2 width of the (ΔR, Δc) regressor
+    # Not in the paper: each entry of ΔR soft-clipped to +-align_max_delta (0: unbounded, the paper's).
+    # Unbounded, ΔR grew to a norm of 14 against R^-1's 1.73 in our cpu-small runs, so that the points
+    # no longer turned with the box (docs/results/shape.md).
+    align_max_delta: float = 0.0
     denoiser_hidden: int = 128
     code_dim: int = 512  # D_s, the shape code of the skip-propagation encoder
     encoder_hidden: int = 256
@@ -121,6 +125,8 @@ class ShapeConfig:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
         if not all(0.0 < t < 1.0 for t in levels):
             raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
+        if self.align_max_delta < 0.0:
+            raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
         if not 0.0 <= self.feature_dropout < 1.0:
             raise InputError(f"shape: feature_dropout must lie in [0, 1), got {self.feature_dropout}")
         if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):

@@ -31,14 +31,13 @@ def test_group_and_align_recovers_the_box_frame_at_initialisation():
     torch.testing.assert_close(aligned[0, 0], canonical[idx[0, 0]], atol=1e-5, rtol=0)
 
 
-def test_group_and_align_learns_a_known_rotation_and_offset():
+def _fit_known_rotation_and_offset(module: GroupAndAlign) -> tuple[float, float]:
+    """Train `module`'s (ΔR, Δc) on a box off by 0.3 rad and 15 cm -> (error before, after)."""
     true_box = np.array([0.5, 0.3, 0.5, 1.0, 0.8, 0.6, 0.4])
     points, canonical = _object_scene(true_box, seed=1)
-    # The detector's box is off by 0.3 rad and 15 cm; the learned (ΔR, Δc) must absorb it.
     given = torch.tensor([[[0.65, 0.3, 0.5, 1.0, 0.8, 0.6, 0.1]]], dtype=torch.float32)
-    torch.manual_seed(0)
-    module = GroupAndAlign(radius=1.5, num_points=300)
     optim = torch.optim.Adam(module.parameters(), lr=3e-3)
+
     def error():
         aligned, idx = module(points, given)
         return (aligned[0, 0] - canonical[idx[0, 0]]).abs().mean()
@@ -51,8 +50,15 @@ def test_group_and_align_learns_a_known_rotation_and_offset():
         loss.backward()
         optim.step()
     module.eval()
+    return before, error().item()
+
+
+def test_group_and_align_learns_a_known_rotation_and_offset():
+    torch.manual_seed(0)
+    # The learned (ΔR, Δc) must absorb the detector's error.
+    before, after = _fit_known_rotation_and_offset(GroupAndAlign(radius=1.5, num_points=300))
     assert before > 0.05
-    assert error().item() < 0.2 * before
+    assert after < 0.2 * before
 
 
 def test_objectness_dropout_keeps_the_top_proposals():
@@ -147,3 +153,16 @@ def test_kl_is_zero_for_the_standard_normal_and_positive_otherwise():
     zeros = torch.zeros(2, 4)
     assert torch.allclose(kl_standard_normal(zeros, zeros), torch.zeros(2))
     assert (kl_standard_normal(torch.ones(2, 4), zeros) > 0).all()
+
+
+def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_learns_a_rotation():
+    torch.manual_seed(0)
+    module = GroupAndAlign(radius=1.5, num_points=300, max_delta=0.5)
+    with torch.no_grad():  # a regressor whose raw output is far beyond the bound
+        module.mlp2[-1].bias.fill_(5.0)
+    delta_rot, _ = module.correction(torch.randn(1, 1, 300, 3))
+    assert delta_rot.abs().max() <= 0.5 and delta_rot.abs().min() > 0.49
+    with torch.no_grad():
+        module.mlp2[-1].bias.zero_()
+    before, after = _fit_known_rotation_and_offset(module)
+    assert after < 0.2 * before

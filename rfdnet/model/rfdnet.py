@@ -41,7 +41,7 @@ class RfDNet(nn.Module):
         self.config = config
         sc = config.shape
         self.detector = VoteNetDetector(config.detector, mean_sizes)
-        self.group_align = GroupAndAlign(sc.group_radius, sc.group_points, sc.align_hidden)
+        self.group_align = GroupAndAlign(sc.group_radius, sc.group_points, sc.align_hidden, sc.align_max_delta)
         self.denoiser = Denoiser(sc.denoiser_hidden)
         self.encoder = SkipPropagationEncoder(config.detector.aggregation_mlp[-1], sc.code_dim, sc.encoder_hidden)
         self.latent_encoder = LatentEncoder(sc.code_dim, sc.latent_dim, sc.latent_hidden)

@@ -36,12 +36,13 @@ class GroupAndAlign(nn.Module):
     P~ = [R^-1(θ) + ΔR] · (P - (c + Δc)), with (ΔR, Δc) = MLP2(max_p MLP1(p)) learned without
     supervision, then divided by the box size so the object fills the unit cube. Δc is predicted in
     the box frame and rotated into the scene. The last layer starts at zero: at initialisation the
-    transform is exactly the box's.
+    transform is exactly the box's. max_delta > 0 soft-clips every entry of ΔR to +-max_delta
+    (m tanh(x / m), the identity near 0), so that ΔR stays a correction of R^-1 (0: unbounded).
     """
 
-    def __init__(self, radius: float = 1.0, num_points: int = 1024, hidden: int = 128):
+    def __init__(self, radius: float = 1.0, num_points: int = 1024, hidden: int = 128, max_delta: float = 0.0):
         super().__init__()
-        self.radius, self.num_points = radius, num_points
+        self.radius, self.num_points, self.max_delta = radius, num_points, max_delta
         self.mlp1 = nn.Sequential(
             nn.Conv1d(3, 64, 1), nn.BatchNorm1d(64), nn.ReLU(),
             nn.Conv1d(64, hidden, 1), nn.BatchNorm1d(hidden), nn.ReLU(),
@@ -55,21 +56,29 @@ class GroupAndAlign(nn.Module):
         """Indices of the cluster points. points: (B, N, 3), centers: (B, K, 3) -> (B, K, M)."""
         return ball_query(points.detach(), centers.detach(), self.radius, self.num_points)
 
+    def correction(self, local: Tensor) -> tuple[Tensor, Tensor]:
+        """The learned (ΔR, Δc) of each cluster. local: (B, K, M, 3) cluster in its box's frame,
+        R^-1 (P - c) -> ΔR (B, K, 3, 3), Δc (B, K, 3) in the box frame."""
+        b, k = local.shape[:2]
+        feat = self.mlp1(local.reshape(b * k, -1, 3).transpose(1, 2)).amax(dim=2)
+        adjust = self.mlp2(feat).reshape(b, k, 12)
+        delta_rot = adjust[..., :9].unflatten(-1, (3, 3))
+        if self.max_delta > 0:
+            delta_rot = self.max_delta * torch.tanh(delta_rot / self.max_delta)
+        return delta_rot, adjust[..., 9:]
+
     def forward(self, points: Tensor, boxes: Tensor) -> tuple[Tensor, Tensor]:
         """points: (B, N, 3) scene; boxes: (B, K, 7).
 
         -> (aligned (B, K, M, 3) in the unit box frame, cluster indices (B, K, M) into points).
         """
-        b, k = boxes.shape[:2]
         idx = self.group(points, boxes[..., :3])
         cluster = cluster_points(points, idx)
         rot = rotation_z(boxes[..., 6])  # (B, K, 3, 3)
         centered = cluster - boxes[..., None, :3]
         local = torch.einsum("bkmi,bkij->bkmj", centered, rot)  # R^-1 (P - c), as row vectors
 
-        feat = self.mlp1(local.reshape(b * k, -1, 3).transpose(1, 2)).amax(dim=2)
-        adjust = self.mlp2(feat).reshape(b, k, 12)
-        delta_rot, delta_center = adjust[..., :9].unflatten(-1, (3, 3)), adjust[..., 9:]
+        delta_rot, delta_center = self.correction(local)
         shifted = centered - torch.einsum("bkij,bkj->bki", rot, delta_center).unsqueeze(2)
         transform = rot.transpose(-1, -2) + delta_rot  # R^-1 + ΔR
         aligned = torch.einsum("bkij,bkmj->bkmi", transform, shifted)
