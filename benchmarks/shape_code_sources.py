@@ -87,6 +87,7 @@ def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposa
             inter[k] += int((predicted & inside)[positive].sum())
             union[k] += int((predicted | inside)[positive].sum())
         objects += int(positive.sum())
+    del network.group_align.correction  # the class's method again
     return [i / max(u, 1) for i, u in zip(inter, union)], objects, torch.cat(delta_norms).mean().item()
 
 
