@@ -18,10 +18,12 @@ then has to relearn its input frame, which the completion stage's segmentation l
 from __future__ import annotations
 
 import argparse
+import pickle
 from pathlib import Path
 
 import torch
 
+from rfdnet.errors import InputError
 from rfdnet.weights import load_weights, read_metadata, save_weights
 
 
@@ -59,8 +61,15 @@ def main() -> None:
             raise SystemExit(f"{path}: no such file")
     if Path(args.out).exists() and not args.force:
         raise SystemExit(f"{args.out}: exists (pass --force to overwrite)")
-    network = load_weights(args.weights)
-    transplant(network, torch.load(args.oracle, weights_only=True))
+    try:
+        network = load_weights(args.weights)
+        oracle = torch.load(args.oracle, weights_only=True)
+        transplant(network, oracle)
+    except InputError as exc:
+        raise SystemExit(str(exc)) from None
+    except (RuntimeError, KeyError, pickle.UnpicklingError) as exc:
+        raise SystemExit(f"--oracle {args.oracle}: not a decoder_capacity.py --save file of this network's "
+                         f"sizes ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     save_weights(args.out, network, stages=read_metadata(args.weights)["stages"])
     print(f"wrote {args.out}")
 

@@ -74,3 +74,12 @@ def test_an_oracle_of_other_sizes_and_an_existing_output_are_refused(tmp_path):
     result = subprocess.run(command, capture_output=True, text=True)
     assert result.returncode != 0 and "exists" in result.stderr
     assert (tmp_path / "init.safetensors").read_text() == "mine"
+
+
+def test_a_file_that_is_no_oracle_gets_a_one_line_error(tmp_path):
+    (tmp_path / "junk.pt").write_bytes(b"not a torch file")
+    result = subprocess.run([sys.executable, str(SCRIPT), "--weights", str(DEFAULT_WEIGHTS), "--oracle",
+                             str(tmp_path / "junk.pt"), "--out", str(tmp_path / "init.safetensors")],
+                            capture_output=True, text=True)
+    assert result.returncode != 0 and "Traceback" not in result.stderr and "--oracle" in result.stderr
+    assert not (tmp_path / "init.safetensors").exists()
