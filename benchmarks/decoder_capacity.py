@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,7 +33,8 @@ import torch.nn.functional as F
 
 from rfdnet.data.dataset import occupancy_targets, sample_indices
 from rfdnet.data.scene import load_scene, load_shape, read_split, scene_path
-from rfdnet.fileio import atomic_path, write_text
+from rfdnet.errors import InputError
+from rfdnet.fileio import atomic_path, check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import rotz, scene_to_canonical
 from rfdnet.model.shape import OccupancyDecoder, SkipPropagationEncoder
@@ -179,8 +179,10 @@ def main() -> None:
     if args.save is not None:
         if len(runs) != 1:
             raise SystemExit(f"--save keeps one run's weights: got {len(runs)} runs")
-        if Path(args.save).exists() and not args.force:
-            raise SystemExit(f"{args.save}: exists (pass --force to overwrite)")
+        try:
+            check_output_file(args.save, args.force)
+        except InputError as exc:
+            raise SystemExit(str(exc)) from None
 
     command = "python benchmarks/decoder_capacity.py " + " ".join(
         f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name not in ("out", "save", "force"))

@@ -19,11 +19,13 @@ from __future__ import annotations
 
 import argparse
 import pickle
+import sys
 from pathlib import Path
 
 import torch
 
 from rfdnet.errors import InputError
+from rfdnet.fileio import check_output_file
 from rfdnet.weights import load_weights, read_metadata, save_weights
 
 
@@ -32,18 +34,13 @@ def transplant(network: torch.nn.Module, oracle: dict) -> None:
     sc = network.config.shape
     expected = (sc.code_dim, sc.encoder_hidden, sc.decoder_width)
     if (oracle["code_dim"], oracle["encoder_hidden"], oracle["width"]) != expected:
-        raise SystemExit(f"--oracle: code {oracle['code_dim']}, encoder hidden {oracle['encoder_hidden']}, decoder "
+        raise InputError(f"--oracle: code {oracle['code_dim']}, encoder hidden {oracle['encoder_hidden']}, decoder "
                          f"width {oracle['width']} do not match the network's {expected}")
-    encoder = dict(oracle["encoder"])
-    xyz_weight = encoder.pop("fc_in.weight")  # (2h, 3)
-    fc_in = network.encoder.fc_in.weight
-    with torch.no_grad():
-        fc_in.zero_()
-        fc_in[:, :3] = xyz_weight
-    network.encoder.load_state_dict({**encoder, "fc_in.weight": fc_in.detach().clone()})
-    decoder = dict(oracle["decoder"])
-    decoder["fc_z.weight"] = torch.zeros_like(decoder["fc_z.weight"])
-    network.decoder.load_state_dict(decoder)
+    fc_in = torch.zeros_like(network.encoder.fc_in.weight)  # (2h, 3 + D_p): xyz columns first
+    fc_in[:, :3] = oracle["encoder"]["fc_in.weight"]
+    network.encoder.load_state_dict({**oracle["encoder"], "fc_in.weight": fc_in})
+    fc_z = torch.zeros_like(oracle["decoder"]["fc_z.weight"])
+    network.decoder.load_state_dict({**oracle["decoder"], "fc_z.weight": fc_z})
     with torch.no_grad():
         network.group_align.mlp2[-1].weight.zero_()
         network.group_align.mlp2[-1].bias.zero_()
@@ -58,21 +55,22 @@ def main() -> None:
     args = parser.parse_args()
     for path in (args.weights, args.oracle):
         if not Path(path).is_file():
-            raise SystemExit(f"{path}: no such file")
-    if Path(args.out).exists() and not args.force:
-        raise SystemExit(f"{args.out}: exists (pass --force to overwrite)")
+            raise InputError(f"{path}: no such file")
+    check_output_file(args.out, args.force)
+    network = load_weights(args.weights)
     try:
-        network = load_weights(args.weights)
         oracle = torch.load(args.oracle, weights_only=True)
         transplant(network, oracle)
-    except InputError as exc:
-        raise SystemExit(str(exc)) from None
     except (RuntimeError, KeyError, pickle.UnpicklingError) as exc:
-        raise SystemExit(f"--oracle {args.oracle}: not a decoder_capacity.py --save file of this network's "
+        raise InputError(f"--oracle {args.oracle}: not a decoder_capacity.py --save file of this network's "
                          f"sizes ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     save_weights(args.out, network, stages=read_metadata(args.weights)["stages"])
     print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as exc:  # one line and exit code 2, as the rfdnet commands do
+        print(f"oracle_shape_init: error: {exc}", file=sys.stderr)
+        sys.exit(2)

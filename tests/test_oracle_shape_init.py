@@ -69,10 +69,10 @@ def test_an_oracle_of_other_sizes_and_an_existing_output_are_refused(tmp_path):
     command = [sys.executable, str(SCRIPT), "--weights", str(DEFAULT_WEIGHTS), "--oracle", str(tmp_path / "wide.pt"),
                "--out", str(tmp_path / "init.safetensors")]
     result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode != 0 and "do not match" in result.stderr and "Traceback" not in result.stderr
+    assert result.returncode == 2 and "do not match" in result.stderr and "Traceback" not in result.stderr
     (tmp_path / "init.safetensors").write_text("mine")
     result = subprocess.run(command, capture_output=True, text=True)
-    assert result.returncode != 0 and "exists" in result.stderr
+    assert result.returncode == 2 and "exists" in result.stderr
     assert (tmp_path / "init.safetensors").read_text() == "mine"
 
 
@@ -81,5 +81,5 @@ def test_a_file_that_is_no_oracle_gets_a_one_line_error(tmp_path):
     result = subprocess.run([sys.executable, str(SCRIPT), "--weights", str(DEFAULT_WEIGHTS), "--oracle",
                              str(tmp_path / "junk.pt"), "--out", str(tmp_path / "init.safetensors")],
                             capture_output=True, text=True)
-    assert result.returncode != 0 and "Traceback" not in result.stderr and "--oracle" in result.stderr
+    assert result.returncode == 2 and "Traceback" not in result.stderr and "--oracle" in result.stderr
     assert not (tmp_path / "init.safetensors").exists()
