@@ -17,6 +17,7 @@ from timing import best_seconds
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
+from rfdnet.errors import run_script
 from rfdnet.model.detector import VoteNetDetector, postprocess
 from rfdnet.fileio import write_text
 from rfdnet.model.losses import detection_loss
@@ -72,4 +73,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

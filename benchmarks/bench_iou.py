@@ -9,6 +9,7 @@ import numpy as np
 from timing import best_seconds
 
 from rfdnet.classes import NUM_CLASSES
+from rfdnet.errors import run_script
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.nms import nms_3d, per_class_proposals
@@ -52,4 +53,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

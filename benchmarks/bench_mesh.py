@@ -25,6 +25,7 @@ from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.shape_sampling import QUERY_BOUND
+from rfdnet.errors import InputError, run_script
 from rfdnet.fileio import write_text
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
 from rfdnet.model.detector import decode_boxes, postprocess
@@ -81,7 +82,7 @@ def main() -> None:
                 group.append((lambda p, o, field=field, levels=levels: field(p, o) - levels[o], len(proposals)))
     objects = sum(n for _, n in fields)
     if not objects:
-        raise SystemExit("no detections above the score threshold in these scenes")
+        raise InputError("no detections above the score threshold in these scenes")
 
     def extract(fn, n: int, steps: int):
         """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
@@ -159,4 +160,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -16,6 +16,7 @@ import trimesh
 from scipy.spatial import cKDTree
 from timing import median_seconds
 
+from rfdnet.errors import run_script
 from rfdnet.fileio import write_text
 from rfdnet.ops import (
     ball_query,
@@ -182,4 +183,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -34,6 +34,7 @@ from rfdnet.data.shape_sampling import sample_shape  # noqa: E402
 from rfdnet.data.shapes.library import ERRORS_FILE, LOG_FILE, read_index  # noqa: E402
 from rfdnet.data.shapes.sweethome3d import piece_class, read_catalog  # noqa: E402
 from rfdnet.data.shapes.watertight import make_watertight, simplify  # noqa: E402
+from rfdnet.errors import run_script  # noqa: E402
 from rfdnet.fileio import atomic_path, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -319,4 +320,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -34,6 +34,7 @@ from timing import median_seconds
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model, prepare_points
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
+from rfdnet.errors import run_script
 from rfdnet.fileio import write_text
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.weights import DEFAULT_WEIGHTS
@@ -198,4 +199,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

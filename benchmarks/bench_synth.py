@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, load_shape, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
+from rfdnet.errors import run_script
 from rfdnet.fileio import write_text
 from rfdnet.geometry.transforms import canonical_to_scene
 
@@ -162,4 +163,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

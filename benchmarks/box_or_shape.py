@@ -22,6 +22,7 @@ import numpy as np
 from rfdnet.api import load_model
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.errors import run_script
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.evaluate import as_prediction, best_detections, canonical_mesh, ground_truth
 from rfdnet.fileio import write_text
@@ -88,4 +89,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

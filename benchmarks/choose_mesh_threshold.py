@@ -27,6 +27,7 @@ import trimesh
 from rfdnet.api import Predictor, load_model
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import Scene, load_scene, load_shape_mesh, read_split, scene_path
+from rfdnet.errors import run_script
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.evaluate import as_prediction, ground_truth, matched_reconstructions
@@ -133,4 +134,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 
 from rfdnet.data.dataset import occupancy_targets, sample_indices
 from rfdnet.data.scene import load_scene, load_shape, read_split, scene_path
-from rfdnet.errors import InputError
+from rfdnet.errors import InputError, run_script
 from rfdnet.fileio import atomic_path, check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import rotz, scene_to_canonical
@@ -80,7 +80,7 @@ def load_objects(root: str, split: str, max_scenes: int, inputs: str, num_points
             balanced.append(q)
             balanced_labels.append(o)
     if not points:
-        raise SystemExit(f"{root}: no object of split {split!r} has {MIN_POINTS} scan points")
+        raise InputError(f"{root}: no object of split {split!r} has {MIN_POINTS} scan points")
     return {"points": torch.from_numpy(np.stack(points)), "queries": torch.from_numpy(np.stack(queries)),
             "labels": torch.from_numpy(np.stack(labels)), "balanced": torch.from_numpy(np.stack(balanced)),
             "balanced_labels": torch.from_numpy(np.stack(balanced_labels)), "box_iou": torch.tensor(box_iou)}
@@ -173,16 +173,13 @@ def main() -> None:
     try:
         runs = [(source, int(width)) for source, width in (run.split(":") for run in args.runs.split(","))]
     except ValueError:
-        raise SystemExit(f"--runs: expected inputs:width pairs such as partial:128, got {args.runs!r}") from None
+        raise InputError(f"--runs: expected inputs:width pairs such as partial:128, got {args.runs!r}") from None
     if any(source not in INPUTS for source, _ in runs):
-        raise SystemExit(f"--runs: inputs must be one of {', '.join(INPUTS)}, got {args.runs!r}")
+        raise InputError(f"--runs: inputs must be one of {', '.join(INPUTS)}, got {args.runs!r}")
     if args.save is not None:
         if len(runs) != 1:
-            raise SystemExit(f"--save keeps one run's weights: got {len(runs)} runs")
-        try:
-            check_output_file(args.save, args.force)
-        except InputError as exc:
-            raise SystemExit(str(exc)) from None
+            raise InputError(f"--save keeps one run's weights: got {len(runs)} runs")
+        check_output_file(args.save, args.force)
 
     command = "python benchmarks/decoder_capacity.py " + " ".join(
         f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name not in ("out", "save", "force"))
@@ -221,4 +218,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -21,6 +21,7 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import RfDNetConfig, config_from_dict
 from rfdnet.api import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
+from rfdnet.errors import run_script
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import write_text
 from rfdnet.model.detector import VoteNetDetector, postprocess
@@ -115,4 +116,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

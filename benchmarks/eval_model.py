@@ -14,6 +14,7 @@ import json
 import time
 
 from rfdnet.api import load_model, upsampling_steps
+from rfdnet.errors import run_script
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.evaluate import assemble_metrics, format_metrics, run_fields, score_split
@@ -46,4 +47,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

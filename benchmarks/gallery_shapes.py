@@ -23,6 +23,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
 from rfdnet.data.synth.furniture import DISTRACTOR_KINDS, build_distractor, make_furniture, object_shape  # noqa: E402
 from rfdnet.data.synth.sources import ObjectShape  # noqa: E402
+from rfdnet.errors import run_script  # noqa: E402
 
 LIGHT = np.array([0.5, -0.3, 0.8]) / np.linalg.norm([0.5, -0.3, 0.8])
 ELEV, AZIM = 22.0, -40.0  # camera in front (+x) and to the right (-y)
@@ -83,4 +84,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 
 from rfdnet.classes import CLASS_NAMES
+from rfdnet.errors import run_script
 from rfdnet.fileio import write_text
 from rfdnet.train.metrics_log import read_records
 from rfdnet.weights import read_metadata
@@ -107,4 +108,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import argparse
 import pickle
-import sys
 from pathlib import Path
 
 import torch
 
-from rfdnet.errors import InputError
+from rfdnet.errors import InputError, run_script
 from rfdnet.fileio import check_output_file
 from rfdnet.weights import load_weights, read_metadata, save_weights
 
@@ -69,8 +68,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    try:
-        main()
-    except InputError as exc:  # one line and exit code 2, as the rfdnet commands do
-        print(f"oracle_shape_init: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+    run_script(main)

@@ -20,6 +20,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from rfdnet.classes import CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, scene_path  # noqa: E402
+from rfdnet.errors import run_script  # noqa: E402
 from rfdnet.model.rfdnet import place_mesh  # noqa: E402
 
 COLORS = {"procedural": (0.93, 0.55, 0.2), "cad": (0.25, 0.5, 0.85)}
@@ -61,4 +62,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -24,6 +24,7 @@ import time
 import torch
 
 from rfdnet.data.dataset import SceneDataset, collate
+from rfdnet.errors import InputError, run_script
 from rfdnet.fileio import write_text
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.weights import load_weights
@@ -49,7 +50,7 @@ def measure(network: RfDNet, data: str, split: str, max_scenes: int, num_proposa
                            mean_sizes=network.detector.mean_sizes.cpu().numpy(), num_queries=config.shape.num_queries)
     count = min(max_scenes, len(dataset))
     if count < 2:
-        raise SystemExit(f"{data}: split {split!r} needs at least 2 rooms")
+        raise InputError(f"{data}: split {split!r} needs at least 2 rooms")
 
     def previous_room(n: int) -> torch.Tensor:
         """Of the n = rooms x num_proposals kept proposals, the same slot in the previous room."""
@@ -117,4 +118,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

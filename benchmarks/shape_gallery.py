@@ -21,6 +21,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rfdnet.api import load_model  # noqa: E402
 from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path  # noqa: E402
+from rfdnet.errors import run_script  # noqa: E402
 from rfdnet.fileio import atomic_path  # noqa: E402
 from rfdnet.model.rfdnet import place_mesh  # noqa: E402
 
@@ -77,4 +78,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

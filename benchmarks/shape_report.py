@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 from rfdnet.classes import CLASS_NAMES
+from rfdnet.errors import run_script
 from rfdnet.fileio import write_text
 
 TARGETS = {"completion mAP@0.5 (VOC07)": 0.45, "reconstruction IoU at 32³": 0.65}
@@ -116,4 +117,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -1,5 +1,21 @@
 """Errors a user can act on. The CLI prints them as one line and exits with code 2."""
 
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Callable
+
 
 class InputError(ValueError):
     """Bad input from the user: a missing or malformed file, an invalid argument, a refused overwrite."""
+
+
+def run_script(main: Callable[[], object]) -> None:
+    """Run a script's `main` as the rfdnet commands run theirs: an InputError prints one line,
+    `SCRIPT: error: ...` as argparse words its own, and exits with code 2 instead of a traceback."""
+    try:
+        main()
+    except InputError as exc:
+        print(f"{Path(sys.argv[0]).name}: error: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -17,7 +17,8 @@ def mesh_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, voxel_size: float
     """Volumetric IoU of two meshes' solids voxelised on one grid in the scene frame (contract).
 
     Both meshes are trimesh meshes in the scene frame (metres); a voxel is occupied when its centre
-    lies inside the solid. Returns a float in [0, 1]; 0 when the solids do not overlap.
+    lies inside the solid or the surface passes through it (`solid_voxels`). Returns a float in
+    [0, 1]; 0 when the solids do not overlap.
     """
     return _solid_iou(mesh_a, mesh_b, lambda mesh: solid_voxels(mesh, voxel_size))
 
