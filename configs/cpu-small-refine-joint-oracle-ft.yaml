@@ -1,0 +1,10 @@
+# The box refiner trained on after cpu-small-joint-oracle-ft.yaml, every other weight fixed, as
+# cpu-small-refine-oracle-ft.yaml did after the completion stage: the joint stage moved the
+# detector's boxes and features under it.
+# rfdnet train --stage refine --init runs/joint-oracle-ft/last.pt --data data/mixed600
+base: cpu-small-refine-oracle-ft.yaml
+shape:
+  # Chosen after the run, on 20 validation rooms (docs/results/mesh_threshold_joint_oracle_ft.md), and
+  # written into the weights by export-weights; not used in training.
+  mesh_threshold: 0.65
+  mesh_class_thresholds: [0.9, 0.65, 0.6, 0.65, 0.7, 0.5, 0.7, 0.7]   # table chair bookshelf sofa trash_bin cabinet display bathtub
