@@ -120,11 +120,16 @@ class ShapeConfig:
     # Iso-levels per class (rfdnet.classes.CLASS_NAMES order), chosen on validation data; a mesh takes
     # the level of its proposal's most likely class. Empty: mesh_threshold for every class.
     mesh_class_thresholds: tuple[float, ...] = ()
+    # Not in the paper: iterations of the trimmed ICP that fits each placed mesh to the points the
+    # denoiser calls its object's, moving its box (rfdnet.mesh.fit); 0: meshes go where the boxes put them.
+    mesh_fit_iterations: int = 0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
         if not all(0.0 < t < 1.0 for t in levels):
             raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
+        if self.mesh_fit_iterations < 0:
+            raise InputError(f"shape: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
         if self.align_max_delta < 0.0:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
         if not 0.0 <= self.feature_dropout < 1.0:

@@ -165,6 +165,24 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     shifted = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
     assert volume(shifted, 0) > 1.1 * volume(result, 0) and volume(shifted, 1) < 0.9 * volume(result, 1)
 
+    # The mesh fit moves each box and its mesh together: the canonical meshes stay the ones above,
+    # and the placed objects stay at least about as close to their ground truth.
+    from rfdnet.geometry.transforms import scene_to_canonical
+
+    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_fit_iterations=15))
+    fitted = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    assert not np.array_equal(fitted["boxes"], result["boxes"])
+    assert np.abs(fitted["boxes"][:, :3] - result["boxes"][:, :3]).max() <= 0.2  # fit_box's max_shift
+    for mesh, box, before, box_before in zip(fitted["meshes"], fitted["boxes"], result["meshes"], result["boxes"]):
+        np.testing.assert_allclose(scene_to_canonical(mesh.vertices, box),
+                                   scene_to_canonical(before.vertices, box_before), atol=1e-4)
+    fitted_ious = []
+    for k in range(scene.num_objects):
+        mesh = fitted["meshes"][np.flatnonzero(fitted["classes"] == scene.box_classes[k])[0]]
+        gt = place_mesh(load_shape_mesh(tmp_path, scene.shape_ids[k]), scene.boxes[k])
+        fitted_ious.append(mesh_iou(mesh, gt, voxel_size=0.03))
+    assert np.mean(fitted_ious) > np.mean(ious) - 0.03, (ious, fitted_ious)
+
 
 def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one_thread):
     from rfdnet.config import DataConfig, TrainConfig

@@ -5,7 +5,8 @@ align moves their points into each box's unit frame; skip propagation encodes th
 proposal features into shape codes; the probabilistic decoder predicts occupancy of the assigned
 ground-truth shape's queries. Test: 3D NMS replaces the dropout, z = 0, and MISE + marching cubes
 turn each code into a mesh, placed in the scene by its predicted box. Optionally (not in the paper,
-ShapeConfig.box_refinement) a box refiner corrects each box from its cluster's points first.
+ShapeConfig.box_refinement) a box refiner corrects each box from its cluster's points first, and
+(ShapeConfig.mesh_fit_iterations) each mesh is fitted to those points afterwards, moving its box.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from torch import Tensor, nn
 
 from rfdnet.config import RfDNetConfig
 from rfdnet.geometry.transforms import canonical_to_scene
+from rfdnet.mesh.fit import fit_box
 from rfdnet.mesh.mise import extract_meshes
 from rfdnet.model.box_refiner import BoxRefiner, apply_refinement, box_frame, refinement_targets
 from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
@@ -190,7 +192,8 @@ class RfDNet(nn.Module):
         when the caller already has them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
         likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
-        boxes, which place the meshes.
+        boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations, the boxes each mesh was
+        fitted by (fit_boxes).
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
@@ -203,11 +206,14 @@ class RfDNet(nn.Module):
             det["meshes"] = []
             if len(unique) == 0:
                 continue
-            boxes, field = self.occupancy_fields(points[b:b + 1], all_boxes[b:b + 1],
-                                                 out["proposal_features"][b:b + 1], unique, decoder_dtype)
+            chosen, encoded = self.encode_proposals(points[b:b + 1], all_boxes[b:b + 1],
+                                                    out["proposal_features"][b:b + 1], unique)
+            boxes, field = chosen[0].cpu().numpy(), self.decoder_field(encoded["code"][0], decoder_dtype)
             # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
             levels = self.mesh_levels(out["sem_cls_scores"][b], unique)
             meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), sc.mesh_resolution0, steps)
+            if sc.mesh_fit_iterations > 0:
+                boxes = self.fit_boxes(points[b:b + 1], encoded, meshes, boxes)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
             det["boxes"] = boxes[inverse].astype(np.float32)
@@ -266,13 +272,28 @@ class RfDNet(nn.Module):
         (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU), fn as MISE takes it.
         """
         chosen, encoded = self.encode_proposals(points, boxes, proposal_features, proposals)
-        code = encoded["code"][0]
+        return chosen[0].cpu().numpy(), self.decoder_field(encoded["code"][0], decoder_dtype)
+
+    def decoder_field(self, code: Tensor, decoder_dtype: torch.dtype = torch.float32
+                      ) -> Callable[[Tensor, Tensor], Tensor]:
+        """code: (P, D_s) -> fn(points (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU, z = 0."""
         folded = self.decoder.fold(code, dtype=decoder_dtype)
 
         def field(p: Tensor, o: Tensor) -> Tensor:
             return self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu()
 
-        return chosen[0].cpu().numpy(), field
+        return field
+
+    def fit_boxes(self, points: Tensor, encoded: dict[str, Tensor], meshes: list[trimesh.Trimesh],
+                  boxes: np.ndarray) -> np.ndarray:
+        """Each box moved so that its canonical mesh meets the cluster points the denoiser calls the
+        object's (rfdnet.mesh.fit.fit_box). points: (1, N, 3 + F) of one scene; encoded: encode()'s for
+        its P proposals; meshes: their P canonical meshes; boxes: (P, 7) -> (P, 7)."""
+        cluster = cluster_points(points[..., :3], encoded["cluster_index"])[0].cpu().numpy()
+        foreground = (encoded["seg_logits"][0].argmax(-1) == 1).cpu().numpy()
+        iterations = self.config.shape.mesh_fit_iterations
+        return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud[mask], iterations)
+                         for mesh, box, cloud, mask in zip(meshes, boxes, cluster, foreground)])
 
 
 def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
