@@ -20,14 +20,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _positive_int(text: str) -> int:
+def _bounded_int(text: str, least: int, what: str) -> int:
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if value < least:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {value}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _bounded_int(text, 1, "a positive integer")
+
+
+def _non_negative_int(text: str) -> int:
+    return _bounded_int(text, 0, "a non-negative integer")
 
 
 def _add_model_args(p: argparse.ArgumentParser) -> None:
@@ -175,7 +183,8 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
     from rfdnet.weights import export_checkpoint
 
     check_output_file(args.out, args.force)
-    stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds)
+    stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds,
+                               args.mesh_fit_iterations)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -253,7 +262,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_evaluate)
 
     p = sub.add_parser("export-weights", help="turn a training checkpoint into a weights file (.safetensors)")
-    p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`")
+    p.add_argument("checkpoint", help="last.pt or best.pt of `rfdnet train`, or a weights file (.safetensors) "
+                                      "to write again with the mesh settings below changed")
     p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
     p.add_argument("--mesh-threshold", type=float, default=None, metavar="T",
                    help="occupancy iso-level of the meshes for all classes, in (0, 1) (default: the checkpoint "
@@ -262,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--class-mesh-thresholds", type=_float_list, default=None, metavar="T1,...,T8",
                    help="one iso-level per class, in the order " + ",".join(CLASS_NAMES)
                         + " (benchmarks/choose_mesh_threshold.py prints them)")
+    p.add_argument("--mesh-fit-iterations", type=_non_negative_int, default=None, metavar="N",
+                   help="iterations of the ICP that fits each mesh to its object's points, moving its box "
+                        "(0: none; default: the checkpoint config's)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

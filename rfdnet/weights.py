@@ -21,7 +21,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from rfdnet.classes import NUM_CLASSES
-from rfdnet.config import RfDNetConfig, config_from_dict, config_to_dict
+from rfdnet.config import RfDNetConfig, ShapeConfig, config_from_dict, config_to_dict
 from rfdnet.errors import InputError
 from rfdnet.fileio import atomic_path
 from rfdnet.model.rfdnet import RfDNet
@@ -104,8 +104,8 @@ def load_weights(path: str | os.PathLike, device: str | torch.device = "cpu") ->
 
 
 def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.PathLike,
-                      mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None
-                      ) -> list[str]:
+                      mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None,
+                      mesh_fit_iterations: int | None = None) -> list[str]:
     """Turn a training checkpoint (`last.pt` / `best.pt` of `rfdnet train`) into a weights file.
 
     A detection checkpoint holds the detector alone: it goes into RfDNet.detector and the shape
@@ -113,8 +113,17 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
     class_thresholds: the occupancy iso-level of the weights' meshes, one for all classes or one
     per class (ShapeConfig.mesh_class_thresholds), in (0, 1), when chosen on validation data
     rather than taken from the checkpoint's config; mesh_threshold alone clears the config's
-    per-class levels. -> the stages.
+    per-class levels. mesh_fit_iterations: ShapeConfig.mesh_fit_iterations, likewise. A weights
+    file (.safetensors) in place of the checkpoint is written again with these test-time settings
+    changed, its tensors, stages and training record as they were. -> the stages.
     """
+    if Path(checkpoint_path).suffix == ".safetensors":
+        meta = read_metadata(checkpoint_path)
+        model = load_weights(checkpoint_path)
+        model.config.shape = _test_time_settings(model.config.shape, mesh_threshold, class_thresholds,
+                                                 mesh_fit_iterations)
+        save_weights(out_path, model, meta["stages"], meta.get("training"))
+        return list(meta["stages"])
     checkpoint = load_checkpoint(checkpoint_path)
     try:
         config = config_from_dict(RfDNetConfig, checkpoint["config"])
@@ -125,11 +134,7 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         raise InputError(f"{checkpoint_path}: checkpoint lacks {exc}") from None
     if stage not in STAGES:
         raise InputError(f"{checkpoint_path}: unknown stage {stage!r}")
-    if mesh_threshold is not None or class_thresholds is not None:
-        # A level for all classes alone replaces any per-class levels; replace() validates them.
-        config.shape = dataclasses.replace(
-            config.shape, mesh_threshold=config.shape.mesh_threshold if mesh_threshold is None else mesh_threshold,
-            mesh_class_thresholds=() if class_thresholds is None else tuple(class_thresholds))
+    config.shape = _test_time_settings(config.shape, mesh_threshold, class_thresholds, mesh_fit_iterations)
     torch.manual_seed(config.train.seed)
     model = RfDNet(config, mean_sizes)
     try:
@@ -141,6 +146,19 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
                 "checkpoint": Path(checkpoint_path).name}
     save_weights(out_path, model, stages, training)
     return stages
+
+
+def _test_time_settings(shape: ShapeConfig, mesh_threshold: float | None, class_thresholds: Sequence[float] | None,
+                        mesh_fit_iterations: int | None) -> ShapeConfig:
+    """export_checkpoint's mesh settings applied to a shape config; replace() validates them."""
+    if mesh_threshold is not None or class_thresholds is not None:
+        # A level for all classes alone replaces any per-class levels.
+        shape = dataclasses.replace(
+            shape, mesh_threshold=shape.mesh_threshold if mesh_threshold is None else mesh_threshold,
+            mesh_class_thresholds=() if class_thresholds is None else tuple(class_thresholds))
+    if mesh_fit_iterations is not None:
+        shape = dataclasses.replace(shape, mesh_fit_iterations=mesh_fit_iterations)
+    return shape
 
 
 def checkpoint_stages(checkpoint: dict) -> list[str]:

@@ -1,5 +1,7 @@
 """Weights files (save, load, export from a checkpoint) and the Python API: load_model / predict."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -166,6 +168,19 @@ def test_export_weights_command(tmp_path, capsys):
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--class-mesh-thresholds", "0.5,0.6"]) == 2
     assert "needs 8 entries" in capsys.readouterr().err
+    assert not (tmp_path / "u.safetensors").exists()
+    # A weights file written again: the mesh fit set, the levels, tensors, stages and record kept.
+    assert main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "f.safetensors"),
+                 "--mesh-fit-iterations", "12"]) == 0
+    assert "stages: detection, joint" in capsys.readouterr().out
+    refit, original = load_weights(tmp_path / "f.safetensors"), load_weights(tmp_path / "c.safetensors")
+    assert refit.config.shape == dataclasses.replace(original.config.shape, mesh_fit_iterations=12)
+    assert all(torch.equal(v, original.state_dict()[k]) for k, v in refit.state_dict().items())
+    assert read_metadata(tmp_path / "f.safetensors")["training"] == read_metadata(tmp_path / "c.safetensors")["training"]
+    with pytest.raises(SystemExit) as exit_info:  # argparse's one-line error
+        main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "u.safetensors"),
+              "--mesh-fit-iterations", "-1"])
+    assert exit_info.value.code == 2 and "expected a non-negative integer" in capsys.readouterr().err
     assert not (tmp_path / "u.safetensors").exists()
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
