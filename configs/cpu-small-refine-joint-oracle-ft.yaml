@@ -8,3 +8,6 @@ shape:
   # written into the weights by export-weights; not used in training.
   mesh_threshold: 0.65
   mesh_class_thresholds: [0.9, 0.65, 0.6, 0.65, 0.7, 0.5, 0.7, 0.7]   # table chair bookshelf sofa trash_bin cabinet display bathtub
+  # Each mesh fitted to its object's points after MISE (rfdnet.mesh.fit, not in the paper), set in
+  # the weights by export-weights --mesh-fit-iterations; chosen on 12 validation rooms (docs/results/shape.md).
+  mesh_fit_iterations: 15
