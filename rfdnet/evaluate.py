@@ -178,7 +178,8 @@ def predict_scene(network: RfDNet, scene: Scene, index: int, steps: int,
                   decoder_dtype: torch.dtype = torch.float32) -> tuple[dict, dict]:
     """The evaluation detections of one scene: per-class proposals after 3D NMS.
 
-    -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes).
+    -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes,
+    whose boxes the mesh fit has moved when the config fits them, ShapeConfig.mesh_fit_iterations).
     Points: num_points of the scan, drawn with seed `index` (the same on every run).
     """
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)

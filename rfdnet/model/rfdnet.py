@@ -192,8 +192,8 @@ class RfDNet(nn.Module):
         when the caller already has them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
         likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
-        boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations, the boxes each mesh was
-        fitted by (fit_boxes).
+        boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes
+        moved them to, with their meshes.
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
