@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from rfdnet.geometry.transforms import canonical_to_scene, wrap_angle
+from rfdnet.geometry.transforms import canonical_to_scene, rotz, wrap_angle
 from rfdnet.mesh.fit import fit_box
 
 
@@ -57,8 +57,7 @@ def test_a_one_sided_scan_still_fixes_the_seen_surfaces():
     truth = BOX.copy()
     truth[:3] += (0.04, 0.03, -0.02)
     points = _scan(mesh, truth, 3000)
-    local = (points - truth[:3]) @ np.array([[np.cos(truth[6]), -np.sin(truth[6]), 0],
-                                             [np.sin(truth[6]), np.cos(truth[6]), 0], [0, 0, 1]])
+    local = (points - truth[:3]) @ rotz(truth[6])
     seen = points[(local[:, 0] > 0.1) | (local[:, 2] > 0.35)]
     fitted = fit_box(mesh.vertices, BOX, seen)
     assert np.linalg.norm(fitted[:3] - truth[:3]) < 0.5 * np.linalg.norm(BOX[:3] - truth[:3])

@@ -21,8 +21,8 @@ SCALE_RANGE = (0.8, 1.25)  # the most the fit may shrink or grow the box along a
 
 
 def _rot2(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s], [s, c]])
+    """The floor-plane block of rotz."""
+    return rotz(angle)[:2, :2]
 
 
 def fit_box(vertices: np.ndarray, box: np.ndarray, points: np.ndarray, iterations: int = 15,
