@@ -24,8 +24,9 @@ from rfdnet.model.precision import decoder_dtype, resolve_precision
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.weights import DEFAULT_WEIGHTS, load_weights, read_metadata
 
-# score = objectness x class probability. 0.5 keeps the objects the network finds more likely real
-# and of their class than not; lower it for recall (the evaluation ranks everything, threshold 0).
+# The detection score = objectness x class probability. 0.5 keeps the objects the network finds more
+# likely real and of their class than not; lower it for recall (the evaluation ranks everything,
+# threshold 0).
 DEFAULT_SCORE_THRESHOLD = 0.5
 SAMPLING_SEED = 0  # the points a scan is subsampled to do not change from run to run
 
@@ -35,6 +36,9 @@ class DetectedObject:
     """One object of a prediction: class, score in [0, 1], box (7,) and mesh, both in the scene frame.
 
     mesh is None when the occupancy field of the object has no surface (nothing above 0.5).
+    detection_score: objectness x class probability, what a score threshold applies to; score is
+    the same, times the mesh's agreement with the object's points when the weights weigh scores
+    by it (ShapeConfig.mesh_score_distance), and objects rank by it.
     """
 
     class_name: str
@@ -42,6 +46,7 @@ class DetectedObject:
     score: float
     box: np.ndarray
     mesh: trimesh.Trimesh | None
+    detection_score: float
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -120,7 +125,8 @@ class Predictor:
         """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
-        2 refinements; default the config's, 128). score_threshold: keep objects scoring above it.
+        2 refinements; default the config's, 128). score_threshold: keep objects whose detection
+        score is above it (DetectedObject).
         max_points: points fed to the network (default the config's num_points).
         """
         if not 0.0 <= score_threshold <= 1.0:
@@ -131,8 +137,9 @@ class Predictor:
                                           upsampling_steps=steps, decoder_dtype=self.decoder_dtype)[0]
         return [
             DetectedObject(CLASS_NAMES[int(c)], int(c), float(s), np.asarray(b, dtype=np.float64),
-                           None if m.is_empty else m)
-            for b, c, s, m in zip(result["boxes"], result["classes"], result["scores"], result["meshes"])
+                           None if m.is_empty else m, float(d))
+            for b, c, s, m, d in zip(result["boxes"], result["classes"], result["scores"], result["meshes"],
+                                     result["detection_scores"])
         ]
 
 

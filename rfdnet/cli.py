@@ -85,6 +85,16 @@ def _unit_float(text: str) -> float:
     return value
 
 
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not 0.0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {value}")
+    return value
+
+
 def _cmd_synth(args: argparse.Namespace) -> None:
     from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
 
@@ -184,7 +194,7 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
 
     check_output_file(args.out, args.force)
     stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds,
-                               args.mesh_fit_iterations)
+                               args.mesh_fit_iterations, args.mesh_score_distance)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -244,7 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "viewer.html")
     _add_model_args(p)
     p.add_argument("--score-threshold", type=_unit_float, default=0.5,
-                   help="keep objects scoring above it, objectness x class probability (default 0.5)")
+                   help="keep objects whose detection score, objectness x class probability, is above it "
+                        "(default 0.5)")
     p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the scan (default z)")
     p.add_argument("--scale", type=float, default=None, help="multiply the points, e.g. 0.001 for millimetres")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
@@ -275,6 +286,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh-fit-iterations", type=_non_negative_int, default=None, metavar="N",
                    help="iterations of the ICP that fits each mesh to its object's points, moving its box "
                         "(0: none; default: the checkpoint config's)")
+    p.add_argument("--mesh-score-distance", type=_non_negative_float, default=None, metavar="METRES",
+                   help="weigh each meshed object's score by exp(-d / METRES), d the mean distance from its "
+                        "points to its mesh (0: detection scores; default: the checkpoint config's)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

@@ -123,6 +123,10 @@ class ShapeConfig:
     # Not in the paper: iterations of the trimmed ICP that fits each placed mesh to the points the
     # denoiser calls its object's, moving its box (rfdnet.mesh.fit); 0: meshes go where the boxes put them.
     mesh_fit_iterations: int = 0
+    # Not in the paper: > 0 multiplies each meshed object's score by exp(-d / this many metres), d
+    # the mean distance from the points the denoiser calls its object's to its placed mesh
+    # (rfdnet.mesh.agreement); 0: the detection's score, objectness x class probability.
+    mesh_score_distance: float = 0.0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
@@ -130,6 +134,8 @@ class ShapeConfig:
             raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
         if self.mesh_fit_iterations < 0:
             raise InputError(f"shape: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
+        if self.mesh_score_distance < 0.0:
+            raise InputError(f"shape: mesh_score_distance must be >= 0 (0: detection scores), got {self.mesh_score_distance}")
         if self.align_max_delta < 0.0:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
         if not 0.0 <= self.feature_dropout < 1.0:

@@ -48,15 +48,15 @@ def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.Pa
     built = time.perf_counter()
     ranked = model.predict(scene.points, resolution=resolution, score_threshold=min(score_threshold, SCORING_THRESHOLD))
     predicted = time.perf_counter()
-    objects = [o for o in ranked if o.score > score_threshold]
+    objects = [o for o in ranked if o.detection_score > score_threshold]
     scores = score_room(ranked, scene.boxes, scene.box_classes, [s.mesh for s in shapes])
 
-    title = f"demo room (seed {seed}): {len(objects)} objects (score > {score_threshold:g})"
+    title = f"demo room (seed {seed}): {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, f"synthetic room, seed {seed}", scene.points, objects, title,
                   extra=lambda folder: save_scene(folder / "scene.npz", scene))
     print(format_objects(objects))
     print(f"ground truth: {scene.num_objects} objects.  This room, AP VOC07 (11-point) over the objects "
-          f"scoring > {SCORING_THRESHOLD:g}:")
+          f"with detection scores > {SCORING_THRESHOLD:g}:")
     for task in ("detection", "completion"):
         print(f"  {task:<10}  mAP@0.25 {scores[task]['mAP@0.25']:.3f}  mAP@0.5 {scores[task]['mAP@0.5']:.3f}")
     print(f"room built and scanned in {built - start:.1f} s, network + meshes {predicted - built:.1f} s; "
@@ -66,14 +66,17 @@ def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.Pa
 
 def score_room(objects: list[DetectedObject], boxes: np.ndarray, classes: np.ndarray, canonical_meshes: list
                ) -> dict[str, dict[str, float]]:
-    """Detection and completion mAP (VOC07) of one room's ranked objects against its ground truth.
+    """Detection and completion mAP (VOC07) of one room's objects against its ground truth, ranked by
+    their detection scores and their scores.
 
     boxes: (G, 7), classes: (G,), canonical_meshes: the G ground-truth shapes in their unit boxes.
     """
     prediction = as_prediction(objects)
     truth = {"boxes": boxes, "classes": classes,
              "meshes": [place_mesh(mesh, box) for mesh, box in zip(canonical_meshes, boxes)]}
-    detection = evaluate_detections([prediction], [truth], IOU_THRESHOLDS, "voc07")
+    # Detection ranks the detection scores, as rfdnet evaluate does; completion the objects' scores.
+    boxes_only = prediction | {"scores": np.array([o.detection_score for o in objects], dtype=np.float64)}
+    detection = evaluate_detections([boxes_only], [truth], IOU_THRESHOLDS, "voc07")
     completion = evaluate_completion([prediction], [truth], IOU_THRESHOLDS, "voc07")
     return {name: {f"mAP@{t:g}": float(result[t]["mAP"]) for t in IOU_THRESHOLDS}
             for name, result in (("detection", detection), ("completion", completion))}

@@ -46,7 +46,7 @@ def run_infer(
     points = read_points(input_path, up=up, scale=scale)
     model = load_model(weights, device, precision)
     objects = model.predict(points, resolution=resolution, score_threshold=score_threshold)
-    title = f"{Path(input_path).name}: {len(objects)} objects (score > {score_threshold:g})"
+    title = f"{Path(input_path).name}: {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)
     print(format_objects(objects))
     print(f"{len(points)} points, {len(objects)} objects; wrote {out}/ "

@@ -1,8 +1,9 @@
+import re
 from pathlib import Path
 
 import pytest
 
-from rfdnet.config import RfDNetConfig, load_config
+from rfdnet.config import RfDNetConfig, ShapeConfig, load_config
 from rfdnet.errors import InputError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -39,3 +40,14 @@ def test_the_stage_configs_share_the_cpu_small_network():
         assert stage.detector == small.detector and stage.shape == small.shape and stage.data == small.data
         assert stage.train != small.train
     load_config(CONFIGS / "paper.yaml")
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("mesh_fit_iterations", -1, "mesh_fit_iterations must be >= 0"),
+    ("mesh_score_distance", -0.03, "mesh_score_distance must be >= 0"),
+    ("align_max_delta", -0.5, "align_max_delta must be >= 0"),
+    ("mesh_threshold", 1.0, "mesh thresholds must lie in (0, 1)"),
+])
+def test_test_time_shape_settings_are_checked(field, value, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        ShapeConfig(**{field: value})

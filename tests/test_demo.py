@@ -43,7 +43,7 @@ def test_a_room_scored_against_itself_is_perfect():
     boxes = np.array([[0.0, 0.0, 0.4, 1.0, 0.8, 0.8, 0.3], [2.0, 1.0, 0.5, 0.5, 0.5, 1.0, -1.0]])
     classes = np.array([0, 1])
     cube = trimesh.creation.box((1.0, 1.0, 1.0))
-    objects = [DetectedObject("x", int(c), 0.9, b, place_mesh(cube, b)) for b, c in zip(boxes, classes)]
+    objects = [DetectedObject("x", int(c), 0.9, b, place_mesh(cube, b), 0.9) for b, c in zip(boxes, classes)]
     scores = score_room(objects, boxes, classes, [cube, cube])
     assert scores["detection"] == {"mAP@0.25": 1.0, "mAP@0.5": 1.0}
     assert scores["completion"] == {"mAP@0.25": 1.0, "mAP@0.5": 1.0}

@@ -183,6 +183,32 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
         fitted_ious.append(mesh_iou(mesh, gt, voxel_size=0.03))
     assert np.mean(fitted_ious) > np.mean(ious) - 0.03, (ious, fitted_ious)
 
+    # Scores weighed by mesh agreement: the same objects and meshes, each score the detection's times
+    # its mesh's agreement with the points the denoiser gives its proposal, the rows sorted by it.
+    from rfdnet.mesh.agreement import mean_point_distance
+    from rfdnet.model.detector import decode_boxes
+    from rfdnet.model.rfdnet import object_points
+
+    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_score_distance=0.03))
+    weighed = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    assert np.all(np.diff(weighed["scores"]) <= 0)
+    rows = [int(np.flatnonzero(result["proposals"] == p)[0]) for p in weighed["proposals"]]
+    assert sorted(rows) == list(range(len(result["proposals"])))
+    with torch.no_grad():
+        out = model.detector(first["points"])
+        unique = np.unique(weighed["proposals"])
+        _, encoded = model.encode_proposals(first["points"], decode_boxes(out), out["proposal_features"], unique)
+    clouds = object_points(first["points"], encoded)
+    for row, k in enumerate(rows):
+        np.testing.assert_array_equal(weighed["meshes"][row].vertices, result["meshes"][k].vertices)
+        cloud = clouds[int(np.searchsorted(unique, weighed["proposals"][row]))]
+        distance = mean_point_distance(weighed["meshes"][row].vertices, cloud)
+        assert weighed["mesh_distances"][row] == pytest.approx(distance, rel=1e-5)
+        expected = result["scores"][k] * np.exp(-distance / 0.03)
+        assert weighed["scores"][row] == pytest.approx(expected, rel=1e-5)
+        assert weighed["detection_scores"][row] == result["scores"][k] == result["detection_scores"][k]
+        assert weighed["scores"][row] < result["scores"][k]
+
 
 def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one_thread):
     from rfdnet.config import DataConfig, TrainConfig

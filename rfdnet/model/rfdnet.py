@@ -6,7 +6,8 @@ proposal features into shape codes; the probabilistic decoder predicts occupancy
 ground-truth shape's queries. Test: 3D NMS replaces the dropout, z = 0, and MISE + marching cubes
 turn each code into a mesh, placed in the scene by its predicted box. Optionally (not in the paper,
 ShapeConfig.box_refinement) a box refiner corrects each box from its cluster's points first, and
-(ShapeConfig.mesh_fit_iterations) each mesh is fitted to those points afterwards, moving its box.
+(ShapeConfig.mesh_fit_iterations) each mesh is fitted to those points afterwards, moving its box,
+and (ShapeConfig.mesh_score_distance) each score weighed by how near the mesh lies to them.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from torch import Tensor, nn
 
 from rfdnet.config import RfDNetConfig
 from rfdnet.geometry.transforms import canonical_to_scene
+from rfdnet.mesh.agreement import agreement, mean_point_distance
 from rfdnet.mesh.fit import fit_box
 from rfdnet.mesh.mise import extract_meshes
 from rfdnet.model.box_refiner import BoxRefiner, apply_refinement, box_frame, refinement_targets
@@ -186,14 +188,18 @@ class RfDNet(nn.Module):
         """Test-time RfD-Net: 3D NMS, shape codes with z = 0, MISE meshes placed by the boxes.
 
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
-        "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame] (M,)}; rows that share a
-        proposal (per_class) share its mesh. upsampling_steps: MISE refinements of the 32^3 grid
-        (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
+        "detection_scores" (M,), "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame]
+        (M,), "mesh_distances" (M,) metres (mesh_distances)}; rows that share a proposal (per_class)
+        share its mesh.
+        upsampling_steps: MISE refinements of the 32^3 grid (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
         when the caller already has them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
         likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
         boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes
-        moved them to, with their meshes.
+        moved them to, with their meshes. "detection_scores" are postprocess's, to which
+        score_threshold applies; "scores" are the same, or with ShapeConfig.mesh_score_distance > 0
+        each times exp(-mesh distance / mesh_score_distance) (rfdnet.mesh.agreement), the rows sorted
+        again by them.
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
@@ -203,7 +209,8 @@ class RfDNet(nn.Module):
         all_boxes = decode_boxes(out)
         for b, det in enumerate(detections):
             unique, inverse = np.unique(det["proposals"], return_inverse=True)
-            det["meshes"] = []
+            det["detection_scores"] = det["scores"].copy()
+            det["meshes"], det["mesh_distances"] = [], np.zeros(0, dtype=np.float32)
             if len(unique) == 0:
                 continue
             chosen, encoded = self.encode_proposals(points[b:b + 1], all_boxes[b:b + 1],
@@ -217,6 +224,13 @@ class RfDNet(nn.Module):
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             det["meshes"] = [placed[i] for i in inverse]
             det["boxes"] = boxes[inverse].astype(np.float32)
+            det["mesh_distances"] = self.mesh_distances(points[b:b + 1], encoded, placed)[inverse]
+            if sc.mesh_score_distance > 0:
+                weights = agreement(det["mesh_distances"], sc.mesh_score_distance)
+                det["scores"] = (det["scores"] * weights).astype(np.float32)
+                order = np.argsort(-det["scores"], kind="stable")
+                detections[b] = {key: [value[i] for i in order] if key == "meshes" else value[order]
+                                 for key, value in det.items()}
         return detections
 
     @torch.no_grad()
@@ -289,11 +303,28 @@ class RfDNet(nn.Module):
         """Each box moved so that its canonical mesh meets the cluster points the denoiser calls the
         object's (rfdnet.mesh.fit.fit_box). points: (1, N, 3 + F) of one scene; encoded: encode()'s for
         its P proposals; meshes: their P canonical meshes; boxes: (P, 7) -> (P, 7)."""
-        cluster = cluster_points(points[..., :3], encoded["cluster_index"])[0].cpu().numpy()
-        foreground = (encoded["seg_logits"][0].argmax(-1) == 1).cpu().numpy()
         iterations = self.config.shape.mesh_fit_iterations
-        return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud[mask], iterations)
-                         for mesh, box, cloud, mask in zip(meshes, boxes, cluster, foreground)])
+        return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud, iterations)
+                         for mesh, box, cloud in zip(meshes, boxes, object_points(points, encoded))])
+
+    @staticmethod
+    def mesh_distances(points: Tensor, encoded: dict[str, Tensor], placed: list[trimesh.Trimesh]) -> np.ndarray:
+        """How far the cluster points the denoiser calls each proposal's object lie from its placed
+        mesh (rfdnet.mesh.agreement.mean_point_distance). points: (1, N, 3 + F) of one scene; encoded:
+        encode()'s for its P proposals; placed: their P meshes in the scene -> (P,) metres, float32;
+        an empty mesh is as far as the distance clip."""
+        return np.array([mean_point_distance(mesh.vertices, cloud) for mesh, cloud in
+                         zip(placed, object_points(points, encoded))], dtype=np.float32)
+
+
+def object_points(points: Tensor, encoded: dict[str, Tensor]) -> list[np.ndarray]:
+    """Each proposal's cluster points that the denoiser calls foreground, in the scene frame.
+
+    points: (1, N, 3 + F) of one scene; encoded: encode()'s for its P proposals -> P arrays (M_i, 3).
+    """
+    cluster = cluster_points(points[..., :3], encoded["cluster_index"])[0].cpu().numpy()
+    foreground = (encoded["seg_logits"][0].argmax(-1) == 1).cpu().numpy()
+    return [cloud[mask] for cloud, mask in zip(cluster, foreground)]
 
 
 def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
