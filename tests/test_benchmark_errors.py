@@ -34,6 +34,7 @@ def test_run_script_lets_other_errors_through():
 @pytest.mark.parametrize("script, args", [
     ("eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
     ("choose_mesh_threshold.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
+    ("choose_mesh_score_distance.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
