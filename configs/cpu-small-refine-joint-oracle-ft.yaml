@@ -11,3 +11,7 @@ shape:
   # Each mesh fitted to its object's points after MISE (rfdnet.mesh.fit, not in the paper), set in
   # the weights by export-weights --mesh-fit-iterations; chosen on 12 validation rooms (docs/results/shape.md).
   mesh_fit_iterations: 15
+  # Each meshed object's score weighed by exp(-d / 0.04), d the mean distance from its points to its
+  # mesh (rfdnet.mesh.agreement, not in the paper), set in the weights by export-weights
+  # --mesh-score-distance; chosen on 24 validation rooms (docs/results/mesh_score_distance.md).
+  mesh_score_distance: 0.04

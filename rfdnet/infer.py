@@ -72,12 +72,12 @@ def write_outputs(out: str | os.PathLike, force: bool, input_name: str, points: 
 
 
 def format_objects(objects: list[DetectedObject]) -> str:
-    """The terminal table of a prediction: one row per object."""
-    lines = [f"{'#':>3}  {'class':<10} {'score':>5}  {'centre (m)':<22} {'size (m)':<20} heading  mesh"]
+    """The terminal table of a prediction: one row per object, its score and its detection score."""
+    lines = [f"{'#':>3}  {'class':<10} {'score':>5} {'det.':>5}  {'centre (m)':<22} {'size (m)':<20} heading  mesh"]
     for k, obj in enumerate(objects):
         centre = ", ".join(f"{v:5.2f}" for v in obj.box[:3])
         size = ", ".join(f"{v:4.2f}" for v in obj.box[3:6])
         faces = f"{len(obj.mesh.faces)} faces" if obj.mesh is not None else "none"
-        lines.append(f"{k:>3}  {obj.class_name:<10} {obj.score:5.2f}  {centre:<22} {size:<20} {obj.box[6]:+.2f}    "
-                     f"{faces}")
+        lines.append(f"{k:>3}  {obj.class_name:<10} {obj.score:5.2f} {obj.detection_score:5.2f}  {centre:<22} {size:<20} "
+                     f"{obj.box[6]:+.2f}    {faces}")
     return "\n".join(lines)
