@@ -48,16 +48,6 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
-
-
 def _fractions(text: str) -> tuple[float, float, float]:
     try:
         parts = tuple(float(p) for p in text.split(","))
@@ -205,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("synth", help="generate a synthetic dataset of scanned procedural rooms")
     p.add_argument("--out", required=True, help="dataset root to write (resumes if it exists)")
     p.add_argument("--scenes", type=_positive_int, required=True, help="number of scenes")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed; same seed, same bytes")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="random seed; same seed, same bytes")
     p.add_argument("--points", type=_positive_int, default=80_000, help="points per scan (default 80000)")
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
     p.add_argument("--split-fractions", type=_fractions, default=(0.8, 0.1, 0.1),
@@ -222,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="a fresh synthetic room through the shipped model, scored against its ground truth")
     p.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
-    p.add_argument("--seed", type=_nonneg_int, default=20_261_214, help="room seed")
+    p.add_argument("--seed", type=_non_negative_int, default=20_261_214, help="room seed")
     _add_model_args(p)
     p.add_argument("--score-threshold", type=_unit_float, default=0.5,
                    help="objects listed and written score above it (default 0.5)")
@@ -312,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--catalog", nargs="+", help="Sweet Home 3D .sh3f catalogue(s) (--source sweethome3d)")
     p.add_argument("--root", help="ShapeNetCore v2 folder (--source shapenet) or mesh folder (--source meshes)")
     p.add_argument("--synsets", nargs="+", help="ShapeNet synsets to import (default: the 8 classes')")
-    p.add_argument("--max-distractors", type=_nonneg_int, default=None,
+    p.add_argument("--max-distractors", type=_non_negative_int, default=None,
                    help="import the first N models of other kinds only (default: all of them)")
     p.add_argument("--class-map", help="MAP.json: path patterns -> class names (--source meshes)")
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")

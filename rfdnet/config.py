@@ -134,8 +134,9 @@ class ShapeConfig:
             raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
         if self.mesh_fit_iterations < 0:
             raise InputError(f"shape: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
-        if self.mesh_score_distance < 0.0:
-            raise InputError(f"shape: mesh_score_distance must be >= 0 (0: detection scores), got {self.mesh_score_distance}")
+        if not 0.0 <= self.mesh_score_distance < float("inf"):
+            raise InputError(f"shape: mesh_score_distance must be a finite number >= 0 (0: detection scores), "
+                             f"got {self.mesh_score_distance}")
         if self.align_max_delta < 0.0:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
         if not 0.0 <= self.feature_dropout < 1.0:

@@ -7,9 +7,10 @@
   ShapeConfig.mesh_score_distance), mAP at mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (GT
   meshes: shapes/<id>.ply placed by the GT boxes);
 - reconstruction (Table 3): every GT object with a same-class detection at box IoU >= 0.5 takes the
-  highest-scoring one (by the completion ranking's scores); its mesh, brought into the predicted box's canonical frame, is compared with
-  the GT canonical mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the GT box
-  diagonal, `fscore` = F-score at 1%, `occupancy_iou` on the GT shape's stored occupancy samples).
+  highest-scoring one (by the completion ranking's scores); its mesh, brought into the predicted
+  box's canonical frame, is compared with the GT canonical mesh (voxel IoU at 16/32/64^3,
+  Chamfer-L1 and F-scores relative to the GT box diagonal, `fscore` = F-score at 1%,
+  `occupancy_iou` on the GT shape's stored occupancy samples).
   Averages over matched objects; null when none matched.
 
 Points per scene: the config's num_points, drawn with a fixed seed.

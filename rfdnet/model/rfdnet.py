@@ -190,9 +190,9 @@ class RfDNet(nn.Module):
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
         "detection_scores" (M,), "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame]
         (M,), "mesh_distances" (M,) metres (mesh_distances)}; rows that share a proposal (per_class)
-        share its mesh.
-        upsampling_steps: MISE refinements of the 32^3 grid (default from the config: 2 -> 128^3). detector_outputs: the detector's outputs on `points`
-        when the caller already has them. decoder_dtype: what the decoder's blocks compute in
+        share its mesh. upsampling_steps: MISE refinements of the 32^3 grid (default from the config:
+        2 -> 128^3). detector_outputs: the detector's outputs on `points` when the caller already has
+        them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
         likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
         boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes
