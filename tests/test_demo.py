@@ -50,3 +50,22 @@ def test_a_room_scored_against_itself_is_perfect():
     # Only one of the two objects found: the missed class scores 0, so mAP is a half.
     half = score_room(objects[:1], boxes, classes, [cube, cube])
     assert half["detection"]["mAP@0.5"] == pytest.approx(0.5)
+
+
+def test_the_room_ranks_boxes_by_detection_score_and_meshes_by_score():
+    """A false positive above the true one by detection score but below it by (mesh-weighed) score:
+    detection AP sees it first, completion AP last."""
+    import numpy as np
+    import trimesh
+
+    from rfdnet.api import DetectedObject
+    from rfdnet.model.rfdnet import place_mesh
+
+    truth = np.array([[0.0, 0.0, 0.4, 1.0, 0.8, 0.8, 0.3]])
+    stray = np.array([3.0, 2.0, 0.4, 1.0, 0.8, 0.8, 0.3])
+    cube = trimesh.creation.box((1.0, 1.0, 1.0))
+    objects = [DetectedObject("x", 0, 0.7, truth[0], place_mesh(cube, truth[0]), 0.8),
+               DetectedObject("x", 0, 0.1, stray, place_mesh(cube, stray), 0.9)]
+    scores = score_room(objects, truth, np.array([0]), [cube])
+    assert scores["detection"]["mAP@0.5"] == pytest.approx(0.5)
+    assert scores["completion"]["mAP@0.5"] == 1.0
