@@ -189,8 +189,9 @@ class RfDNet(nn.Module):
 
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
         "detection_scores" (M,), "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame]
-        (M,), "mesh_distances" (M,) metres (mesh_distances)}; rows that share a proposal (per_class)
-        share its mesh. upsampling_steps: MISE refinements of the 32^3 grid (default from the config:
+        (M,), "mesh_distances" (M,) metres}; rows that share a proposal (per_class) share its mesh.
+        A mesh distance is the mean distance from the cluster points the denoiser calls the object's to
+        its placed mesh (rfdnet.mesh.agreement.mean_point_distance). upsampling_steps: MISE refinements of the 32^3 grid (default from the config:
         2 -> 128^3). detector_outputs: the detector's outputs on `points` when the caller already has
         them. decoder_dtype: what the decoder's blocks compute in
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
@@ -219,12 +220,14 @@ class RfDNet(nn.Module):
             # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
             levels = self.mesh_levels(out["sem_cls_scores"][b], unique)
             meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), sc.mesh_resolution0, steps)
+            clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
             if sc.mesh_fit_iterations > 0:
-                boxes = self.fit_boxes(points[b:b + 1], encoded, meshes, boxes)
+                boxes = self.fit_boxes(clouds, meshes, boxes)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
+            distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
             det["meshes"] = [placed[i] for i in inverse]
             det["boxes"] = boxes[inverse].astype(np.float32)
-            det["mesh_distances"] = self.mesh_distances(points[b:b + 1], encoded, placed)[inverse]
+            det["mesh_distances"] = distances[inverse]
             if sc.mesh_score_distance > 0:
                 weights = agreement(det["mesh_distances"], sc.mesh_score_distance)
                 det["scores"] = (det["scores"] * weights).astype(np.float32)
@@ -298,23 +301,13 @@ class RfDNet(nn.Module):
 
         return field
 
-    def fit_boxes(self, points: Tensor, encoded: dict[str, Tensor], meshes: list[trimesh.Trimesh],
-                  boxes: np.ndarray) -> np.ndarray:
+    def fit_boxes(self, clouds: list[np.ndarray], meshes: list[trimesh.Trimesh], boxes: np.ndarray) -> np.ndarray:
         """Each box moved so that its canonical mesh meets the cluster points the denoiser calls the
-        object's (rfdnet.mesh.fit.fit_box). points: (1, N, 3 + F) of one scene; encoded: encode()'s for
-        its P proposals; meshes: their P canonical meshes; boxes: (P, 7) -> (P, 7)."""
+        object's (rfdnet.mesh.fit.fit_box). clouds: object_points' P arrays of one scene; meshes: their
+        P canonical meshes; boxes: (P, 7) -> (P, 7)."""
         iterations = self.config.shape.mesh_fit_iterations
         return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud, iterations)
-                         for mesh, box, cloud in zip(meshes, boxes, object_points(points, encoded))])
-
-    @staticmethod
-    def mesh_distances(points: Tensor, encoded: dict[str, Tensor], placed: list[trimesh.Trimesh]) -> np.ndarray:
-        """How far the cluster points the denoiser calls each proposal's object lie from its placed
-        mesh (rfdnet.mesh.agreement.mean_point_distance). points: (1, N, 3 + F) of one scene; encoded:
-        encode()'s for its P proposals; placed: their P meshes in the scene -> (P,) metres, float32;
-        an empty mesh is as far as the distance clip."""
-        return np.array([mean_point_distance(mesh.vertices, cloud) for mesh, cloud in
-                         zip(placed, object_points(points, encoded))], dtype=np.float32)
+                         for mesh, box, cloud in zip(meshes, boxes, clouds)])
 
 
 def object_points(points: Tensor, encoded: dict[str, Tensor]) -> list[np.ndarray]:
