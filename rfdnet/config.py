@@ -127,6 +127,9 @@ class ShapeConfig:
     # the mean distance from the points the denoiser calls its object's to its placed mesh
     # (rfdnet.mesh.agreement); 0: the detection's score, objectness x class probability.
     mesh_score_distance: float = 0.0
+    # Not in the paper: > 0 puts the bottom of each placed box that ends within this many metres of the
+    # scan's floor onto the floor, its top kept (rfdnet.geometry.floor), after the mesh fit; 0: off.
+    floor_snap_distance: float = 0.0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
@@ -137,6 +140,9 @@ class ShapeConfig:
         if not 0.0 <= self.mesh_score_distance < float("inf"):
             raise InputError(f"shape: mesh_score_distance must be a finite number >= 0 (0: detection scores), "
                              f"got {self.mesh_score_distance}")
+        if not 0.0 <= self.floor_snap_distance < float("inf"):
+            raise InputError(f"shape: floor_snap_distance must be a finite number >= 0 (0: off), "
+                             f"got {self.floor_snap_distance}")
         if self.align_max_delta < 0.0:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
         if not 0.0 <= self.feature_dropout < 1.0:

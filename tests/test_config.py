@@ -46,6 +46,8 @@ def test_the_stage_configs_share_the_cpu_small_network():
     ("mesh_fit_iterations", -1, "mesh_fit_iterations must be >= 0"),
     ("mesh_score_distance", -0.03, "mesh_score_distance must be a finite number >= 0"),
     ("mesh_score_distance", float("nan"), "mesh_score_distance must be a finite number >= 0"),
+    ("floor_snap_distance", -0.1, "floor_snap_distance must be a finite number >= 0"),
+    ("floor_snap_distance", float("inf"), "floor_snap_distance must be a finite number >= 0"),
     ("align_max_delta", -0.5, "align_max_delta must be >= 0"),
     ("mesh_threshold", 1.0, "mesh thresholds must lie in (0, 1)"),
 ])

@@ -209,6 +209,25 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
         assert weighed["detection_scores"][row] == result["scores"][k] == result["detection_scores"][k]
         assert weighed["scores"][row] < result["scores"][k]
 
+    # The floor snap: boxes ending near the room's floor end on it, their tops and canonical meshes kept.
+    from rfdnet.geometry.floor import floor_height
+
+    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, floor_snap_distance=0.1))
+    snapped = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    floor = floor_height(first["points"][0, :, :3].numpy())
+    assert abs(floor) < 0.005
+    np.testing.assert_array_equal(snapped["proposals"], result["proposals"])
+    bottom = result["boxes"][:, 2] - result["boxes"][:, 5] / 2
+    near = np.abs(bottom - floor) <= 0.1
+    assert near.any()
+    np.testing.assert_allclose(snapped["boxes"][near, 2] - snapped["boxes"][near, 5] / 2, floor, atol=1e-5)
+    np.testing.assert_allclose(snapped["boxes"][:, 2] + snapped["boxes"][:, 5] / 2,
+                               result["boxes"][:, 2] + result["boxes"][:, 5] / 2, atol=1e-5)
+    np.testing.assert_array_equal(snapped["boxes"][~near], result["boxes"][~near])
+    for mesh, box, before, box_before in zip(snapped["meshes"], snapped["boxes"], result["meshes"], result["boxes"]):
+        np.testing.assert_allclose(scene_to_canonical(mesh.vertices, box),
+                                   scene_to_canonical(before.vertices, box_before), atol=1e-4)
+
 
 def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one_thread):
     from rfdnet.config import DataConfig, TrainConfig

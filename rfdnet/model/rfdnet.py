@@ -21,6 +21,7 @@ import trimesh
 from torch import Tensor, nn
 
 from rfdnet.config import RfDNetConfig
+from rfdnet.geometry.floor import floor_height, snap_to_floor
 from rfdnet.geometry.transforms import canonical_to_scene
 from rfdnet.mesh.agreement import agreement, mean_point_distance
 from rfdnet.mesh.fit import fit_box
@@ -197,7 +198,8 @@ class RfDNet(nn.Module):
         (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
         likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
         boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes
-        moved them to, with their meshes. "detection_scores" are postprocess's, to which
+        moved them to, with their meshes; with ShapeConfig.floor_snap_distance > 0, those that end near
+        the scan's floor end on it (rfdnet.geometry.floor). "detection_scores" are postprocess's, to which
         score_threshold applies; "scores" are the same, or with ShapeConfig.mesh_score_distance > 0
         each times exp(-mesh distance / mesh_score_distance) (rfdnet.mesh.agreement), the rows sorted
         again by them.
@@ -223,6 +225,8 @@ class RfDNet(nn.Module):
             clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
             if sc.mesh_fit_iterations > 0:
                 boxes = self.fit_boxes(clouds, meshes, boxes)
+            if sc.floor_snap_distance > 0:
+                boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), sc.floor_snap_distance)
             placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
             distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
             det["meshes"] = [placed[i] for i in inverse]
