@@ -182,7 +182,7 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
 
     check_output_file(args.out, args.force)
     stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds,
-                               args.mesh_fit_iterations, args.mesh_score_distance)
+                               args.mesh_fit_iterations, args.mesh_score_distance, args.floor_snap_distance)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -277,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh-score-distance", type=_non_negative_float, default=None, metavar="METRES",
                    help="weigh each meshed object's score by exp(-d / METRES), d the mean distance from its "
                         "points to its mesh (0: detection scores; default: the checkpoint config's)")
+    p.add_argument("--floor-snap-distance", type=_non_negative_float, default=None, metavar="METRES",
+                   help="put the bottom of each placed box that ends within METRES of the scan's floor onto it, "
+                        "its top kept (0: off; default: the checkpoint config's)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

@@ -105,8 +105,8 @@ def load_weights(path: str | os.PathLike, device: str | torch.device = "cpu") ->
 
 def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.PathLike,
                       mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None,
-                      mesh_fit_iterations: int | None = None, mesh_score_distance: float | None = None
-                      ) -> list[str]:
+                      mesh_fit_iterations: int | None = None, mesh_score_distance: float | None = None,
+                      floor_snap_distance: float | None = None) -> list[str]:
     """Turn a training checkpoint (`last.pt` / `best.pt` of `rfdnet train`) into a weights file.
 
     A detection checkpoint holds the detector alone: it goes into RfDNet.detector and the shape
@@ -114,15 +114,17 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
     class_thresholds: the occupancy iso-level of the weights' meshes, one for all classes or one
     per class (ShapeConfig.mesh_class_thresholds), in (0, 1), when chosen on validation data
     rather than taken from the checkpoint's config; mesh_threshold alone clears the config's
-    per-class levels. mesh_fit_iterations, mesh_score_distance: those of ShapeConfig, likewise. A weights
+    per-class levels. mesh_fit_iterations, mesh_score_distance, floor_snap_distance: those of
+    ShapeConfig, likewise (None: the checkpoint's). A weights
     file (.safetensors) in place of the checkpoint is written again with these test-time settings
     changed, its tensors, stages and training record as they were. -> the stages.
     """
+    settings = {"mesh_fit_iterations": mesh_fit_iterations, "mesh_score_distance": mesh_score_distance,
+                "floor_snap_distance": floor_snap_distance}
     if Path(checkpoint_path).suffix == ".safetensors":
         meta = read_metadata(checkpoint_path)
         model = load_weights(checkpoint_path)
-        model.config.shape = _test_time_settings(model.config.shape, mesh_threshold, class_thresholds,
-                                                 mesh_fit_iterations, mesh_score_distance)
+        model.config.shape = _test_time_settings(model.config.shape, mesh_threshold, class_thresholds, settings)
         save_weights(out_path, model, meta["stages"], meta.get("training"))
         return list(meta["stages"])
     checkpoint = load_checkpoint(checkpoint_path)
@@ -135,8 +137,7 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         raise InputError(f"{checkpoint_path}: checkpoint lacks {exc}") from None
     if stage not in STAGES:
         raise InputError(f"{checkpoint_path}: unknown stage {stage!r}")
-    config.shape = _test_time_settings(config.shape, mesh_threshold, class_thresholds, mesh_fit_iterations,
-                                       mesh_score_distance)
+    config.shape = _test_time_settings(config.shape, mesh_threshold, class_thresholds, settings)
     torch.manual_seed(config.train.seed)
     model = RfDNet(config, mean_sizes)
     try:
@@ -151,18 +152,15 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
 
 
 def _test_time_settings(shape: ShapeConfig, mesh_threshold: float | None, class_thresholds: Sequence[float] | None,
-                        mesh_fit_iterations: int | None, mesh_score_distance: float | None) -> ShapeConfig:
-    """export_checkpoint's mesh settings applied to a shape config; replace() validates them."""
+                        settings: dict[str, float | int | None]) -> ShapeConfig:
+    """export_checkpoint's mesh settings applied to a shape config; replace() validates them.
+    settings: other ShapeConfig fields by name, None for those kept."""
     if mesh_threshold is not None or class_thresholds is not None:
         # A level for all classes alone replaces any per-class levels.
         shape = dataclasses.replace(
             shape, mesh_threshold=shape.mesh_threshold if mesh_threshold is None else mesh_threshold,
             mesh_class_thresholds=() if class_thresholds is None else tuple(class_thresholds))
-    if mesh_fit_iterations is not None:
-        shape = dataclasses.replace(shape, mesh_fit_iterations=mesh_fit_iterations)
-    if mesh_score_distance is not None:
-        shape = dataclasses.replace(shape, mesh_score_distance=mesh_score_distance)
-    return shape
+    return dataclasses.replace(shape, **{name: value for name, value in settings.items() if value is not None})
 
 
 def checkpoint_stages(checkpoint: dict) -> list[str]:

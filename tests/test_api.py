@@ -169,24 +169,25 @@ def test_export_weights_command(tmp_path, capsys):
                  "--class-mesh-thresholds", "0.5,0.6"]) == 2
     assert "needs 8 entries" in capsys.readouterr().err
     assert not (tmp_path / "u.safetensors").exists()
-    # A weights file written again: the mesh fit set, the levels, tensors, stages and record kept.
+    # A weights file written again: the mesh fit, score weighing and floor snap set, the levels, tensors, stages and record kept.
     assert main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "f.safetensors"),
-                 "--mesh-fit-iterations", "12", "--mesh-score-distance", "0.03"]) == 0
+                 "--mesh-fit-iterations", "12", "--mesh-score-distance", "0.03", "--floor-snap-distance", "0.1"]) == 0
     assert "stages: detection, joint" in capsys.readouterr().out
     refit, original = load_weights(tmp_path / "f.safetensors"), load_weights(tmp_path / "c.safetensors")
     assert refit.config.shape == dataclasses.replace(original.config.shape, mesh_fit_iterations=12,
-                                                     mesh_score_distance=0.03)
+                                                     mesh_score_distance=0.03, floor_snap_distance=0.1)
     assert all(torch.equal(v, original.state_dict()[k]) for k, v in refit.state_dict().items())
     assert read_metadata(tmp_path / "f.safetensors")["training"] == read_metadata(tmp_path / "c.safetensors")["training"]
     with pytest.raises(SystemExit) as exit_info:  # argparse's one-line error
         main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "u.safetensors"),
               "--mesh-fit-iterations", "-1"])
     assert exit_info.value.code == 2 and "expected a non-negative integer" in capsys.readouterr().err
-    for bad in ("-0.01", "nan", "far"):
-        with pytest.raises(SystemExit) as exit_info:
-            main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "u.safetensors"),
-                  "--mesh-score-distance", bad])
-        assert exit_info.value.code == 2 and "expected a" in capsys.readouterr().err
+    for flag in ("--mesh-score-distance", "--floor-snap-distance"):
+        for bad in ("-0.01", "nan", "far"):
+            with pytest.raises(SystemExit) as exit_info:
+                main(["export-weights", str(tmp_path / "c.safetensors"), "--out", str(tmp_path / "u.safetensors"),
+                      flag, bad])
+            assert exit_info.value.code == 2 and "expected a" in capsys.readouterr().err
     assert not (tmp_path / "u.safetensors").exists()
     torch.save({"model": model.state_dict()}, tmp_path / "other.pt")
     assert main(["export-weights", str(tmp_path / "other.pt"), "--out", str(tmp_path / "x.safetensors")]) == 2
