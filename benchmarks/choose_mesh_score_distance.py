@@ -15,6 +15,7 @@ check it.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import gc
 import time
@@ -36,35 +37,102 @@ def completion_maps(scenes: list[dict], scale: float) -> dict:
     """Completion AP (VOC07) of the scenes' meshed detections, scores weighed at `scale` (0: none).
 
     scenes: per scene {"classes", "scores", "distances" (P,), "overlaps" (P, G), "gt_classes" (G,)}
-    -> {"mAP@0.25", "mAP@0.5", "AP@0.5": {class name: AP}}.
+    -> {"mAP@0.25", "mAP@0.5", "AP@0.5": {class name: AP}, "rooms": len(scenes)}.
     """
     scores = [s["scores"] * agreement(s["distances"], scale) if scale > 0 else s["scores"] for s in scenes]
     result = completion_ap([s["classes"] for s in scenes], scores, [s["gt_classes"] for s in scenes],
                            [s["overlaps"] for s in scenes])
-    return {"mAP@0.25": result[0.25]["mAP"], "mAP@0.5": result[0.5]["mAP"], "AP@0.5": result[0.5]["AP"]}
+    return {"mAP@0.25": result[0.25]["mAP"], "mAP@0.5": result[0.5]["mAP"], "AP@0.5": result[0.5]["AP"],
+            "rooms": len(scenes)}
 
 
-def parse_scales(text: str) -> list[float]:
-    """--scales "0,0.03,..." -> the scales in metres, each finite and >= 0 (0: detection scores)."""
+def split_maps(scenes: list[dict], choose: int, scale: float) -> tuple[dict, dict | None, dict]:
+    """completion_maps on the first `choose` scenes, on the rest (None when there are none), on all."""
+    rest = scenes[choose:]
+    return completion_maps(scenes[:choose], scale), completion_maps(rest, scale) if rest else None, \
+        completion_maps(scenes, scale)
+
+
+def choice_tables(results: dict[float, tuple[dict, dict | None, dict]], column: str, zero: str, choose: int,
+                  total: int) -> tuple[float, list[str]]:
+    """The setting with the best mean of completion mAP@0.25 and mAP@0.5 on the first `choose` rooms,
+    and the report's two tables. results: split_maps' per setting; column: the settings' header;
+    zero: what a setting of 0 means; total: the rooms -> (best, markdown lines)."""
+    best = max(results, key=lambda v: results[v][0]["mAP@0.25"] + results[v][0]["mAP@0.5"])
+    chosen = min(choose, total)
+
+    def cell(maps: dict | None) -> str:
+        return "" if maps is None else f"{maps['mAP@0.25']:.3f} / {maps['mAP@0.5']:.3f}"
+
+    def label(value: float) -> str:
+        return (f"0 ({zero})" if value == 0 else f"{value:g}") + (" (chosen)" if value == best else "")
+
+    rest = f"rooms {chosen + 1}-{total}"
+    lines = [f"| {column} | rooms 1-{chosen} | {rest} | all {total} |", "|---:|---:|---:|---:|"]
+    lines += [f"| {label(v)} | {cell(a)} | {cell(b)} | {cell(c)} |" for v, (a, b, c) in results.items()]
+    lines += ["", f"Completion AP@0.5 per class, all {total} rooms:", "",
+              f"| {column} | " + " | ".join(CLASS_NAMES) + " |", "|---:|" + "---:|" * len(CLASS_NAMES)]
+    lines += [f"| {label(v)} | " + " | ".join(f"{c['AP@0.5'][n]:.3f}" for n in CLASS_NAMES) + " |"
+              for v, (_, _, c) in results.items()]
+    return best, lines
+
+
+
+def write_choice_report(args: argparse.Namespace, script: str, title: str, values: tuple[str, str], what: str,
+                        results: dict[float, tuple[dict, dict | None, dict]], column: tuple[str, str],
+                        export_flag: str, seconds: float, precision: str) -> None:
+    """A choose_*.py report to args.out: its command, what was varied, choice_tables, the export flag.
+
+    values: the flag and text of the settings tried; what: how a setting changes the meshed
+    detections; column: the settings' header and what 0 means."""
+    total = next(iter(results.values()))[2]["rooms"]
+    best, tables = choice_tables(results, *column, args.choose_scenes, total)
+    lines = [
+        f"# {title}, chosen on validation",
+        "",
+        f"`python benchmarks/{script} --weights {args.weights} --data {args.data} --split {args.split} "
+        f"--max-scenes {args.max_scenes} --choose-scenes {args.choose_scenes} --resolution {args.resolution} "
+        f"{values[0]} {values[1]}` ({seconds:.0f} s, decoder {precision}).",
+        "",
+        f"The first {total} scenes of the {args.split} split, meshes at {args.resolution}³ with the weights' other "
+        f"mesh settings. Completion mAP (VOC07) at mesh IoU 0.25 / 0.5, {what}. Chosen: the best mean of "
+        f"mAP@0.25 and mAP@0.5 on rooms 1-{min(args.choose_scenes, total)}; the rooms after them check it.",
+        "",
+        *tables,
+        "",
+        f"As weights: `rfdnet export-weights W --out W2.safetensors {export_flag} {best:g}`.",
+    ]
+    write_text(args.out, "\n".join(lines) + "\n")
+    print(f"chosen {best:g}; wrote {args.out}")
+
+def parse_scales(text: str, flag: str = "--scales", zero: str = "0: detection scores") -> list[float]:
+    """--scales "0,0.03,..." -> the lengths in metres, each finite and >= 0 (`zero` says what 0 means)."""
     try:
         scales = [float(part) for part in text.split(",")]
     except ValueError:
-        raise InputError(f"--scales: expected comma-separated numbers, got {text!r}") from None
+        raise InputError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
     if not all(0.0 <= s < float("inf") for s in scales):
-        raise InputError(f"--scales: each must be a finite number >= 0 (0: detection scores), got {text!r}")
+        raise InputError(f"{flag}: each must be a finite number >= 0 ({zero}), got {text!r}")
     return scales
 
 
-def main() -> None:
-    parser = split_parser(__doc__.splitlines()[0], max_scenes=60, out="docs/results/mesh_score_distance.md",
-                          many_weights=False)
+
+def choice_args(description: str, out: str, values: tuple[str, str], zero: str) -> tuple[argparse.Namespace, list[float]]:
+    """A choose_*.py command line: split_parser's, --choose-scenes, --resolution and the flag of the
+    settings to try, values = (flag, default); zero: what a setting of 0 means -> (args, the settings)."""
+    parser = split_parser(description, max_scenes=60, out=out, many_weights=False)
     parser.add_argument("--choose-scenes", type=int, default=24)
     parser.add_argument("--resolution", type=int, default=64)
-    parser.add_argument("--scales", default="0,0.06,0.03,0.02,0.01")
+    parser.add_argument(values[0], default=values[1])
     args = parser.parse_args()
-    scales = parse_scales(args.scales)
+    settings = parse_scales(getattr(args, values[0].lstrip("-").replace("-", "_")), values[0], f"0: {zero}")
     if args.choose_scenes < 1:
         raise InputError(f"--choose-scenes must be at least 1, got {args.choose_scenes}")
+    return args, settings
+
+def main() -> None:
+    args, scales = choice_args(__doc__.splitlines()[0], "docs/results/mesh_score_distance.md",
+                               ("--scales", "0,0.06,0.03,0.02,0.01"), "detection scores")
     model = load_model(args.weights)
     network = model.network
     network.config.shape = dataclasses.replace(network.config.shape, mesh_score_distance=0.0)
@@ -82,48 +150,11 @@ def main() -> None:
         del meshed, truth
         gc.collect()  # a room's meshes sit in reference cycles (rfdnet.evaluate.score_split)
         print(f"{index + 1}/{len(scene_ids)} {scene_id}", flush=True)
-    chosen_on, checked_on = scenes[:args.choose_scenes], scenes[args.choose_scenes:]
-    results = {s: (completion_maps(chosen_on, s), completion_maps(checked_on, s) if checked_on else None,
-                   completion_maps(scenes, s)) for s in scales}
-    best = max(scales, key=lambda s: results[s][0]["mAP@0.25"] + results[s][0]["mAP@0.5"])
-
-    def cell(maps: dict | None) -> str:
-        return "" if maps is None else f"{maps['mAP@0.25']:.3f} / {maps['mAP@0.5']:.3f}"
-
-    def label(scale: float) -> str:
-        return ("0 (detection scores)" if scale == 0 else f"{scale:g}") + (" (chosen)" if scale == best else "")
-
-    rest = f"rooms {len(chosen_on) + 1}-{len(scenes)}"
-    lines = [
-        "# The mesh score distance, chosen on validation",
-        "",
-        f"`python benchmarks/choose_mesh_score_distance.py --weights {args.weights} --data {args.data} "
-        f"--split {args.split} --max-scenes {args.max_scenes} --choose-scenes {args.choose_scenes} "
-        f"--resolution {args.resolution} --scales {args.scales}` ({time.perf_counter() - start:.0f} s, "
-        f"decoder {model.precision}).",
-        "",
-        f"The first {len(scenes)} scenes of the {args.split} split, meshes at {args.resolution}³ with the weights' "
-        "other mesh settings. Completion mAP (VOC07) at mesh IoU 0.25 / 0.5, each meshed detection's score "
-        "multiplied by exp(-d / scale), d the mean distance from its object's points to its mesh. Chosen: the best "
-        f"mean of mAP@0.25 and mAP@0.5 on rooms 1-{len(chosen_on)}; {rest} check it.",
-        "",
-        f"| scale (m) | rooms 1-{len(chosen_on)} | {rest} | all {len(scenes)} |",
-        "|---:|---:|---:|---:|",
-    ]
-    lines += [f"| {label(s)} | {cell(a)} | {cell(b)} | {cell(c)} |" for s, (a, b, c) in results.items()]
-    lines += [
-        "",
-        f"Completion AP@0.5 per class, all {len(scenes)} rooms:",
-        "",
-        "| scale (m) | " + " | ".join(CLASS_NAMES) + " |",
-        "|---:|" + "---:|" * len(CLASS_NAMES),
-    ]
-    lines += [f"| {label(s)} | " + " | ".join(f"{c['AP@0.5'][n]:.3f}" for n in CLASS_NAMES) + " |"
-              for s, (_, _, c) in results.items()]
-    lines += ["", f"As weights: `rfdnet export-weights W --out W2.safetensors --mesh-score-distance {best:g}`."]
-    write_text(args.out, "\n".join(lines) + "\n")
-    print(f"chosen {best:g}; wrote {args.out}")
-
+    results = {s: split_maps(scenes, args.choose_scenes, s) for s in scales}
+    write_choice_report(args, "choose_mesh_score_distance.py", "The mesh score distance", ("--scales", args.scales),
+                        "each meshed detection's score multiplied by exp(-d / scale), d the mean distance from its "
+                        "object's points to its mesh", results, ("scale (m)", "detection scores"),
+                        "--mesh-score-distance", time.perf_counter() - start, model.precision)
 
 if __name__ == "__main__":
     run_script(main)

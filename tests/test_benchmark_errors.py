@@ -35,6 +35,8 @@ def test_run_script_lets_other_errors_through():
     ("eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
     ("choose_mesh_threshold.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("choose_mesh_score_distance.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
+    ("choose_floor_snap.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
+    ("choose_floor_snap.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--distances", "0,-1"]),
     ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
