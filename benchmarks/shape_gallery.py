@@ -3,7 +3,7 @@
     python benchmarks/shape_gallery.py --weights W --data DIR [--scenes 3] [--out docs/images/shape_scenes.png]
 
 Each row is one test scene: the ground-truth shapes placed by their boxes, then the model's meshes
-(score > 0.5) placed by its predicted boxes, both over the scan in grey. Meshes are drawn as shaded
+(detection score > 0.5) placed by its predicted boxes, both over the scan in grey. Meshes are drawn as shaded
 polygons in class colours; the prediction uses 64^3 grids to keep the polygon count drawable.
 """
 
@@ -66,7 +66,7 @@ def main() -> None:
                     [int(c) for c in scene.box_classes], f"{scene_id}: ground truth ({scene.num_objects} objects)")
         draw_meshes(fig.add_subplot(len(scene_ids), 2, 2 * row + 2, projection="3d"), scene.points,
                     [o.mesh for o in objects], [o.class_id for o in objects],
-                    f"{scene_id}: RfD-Net ({len(objects)} objects, score > 0.5)")
+                    f"{scene_id}: RfD-Net ({len(objects)} objects, detection score > 0.5)")
         print(scene_id, scene.num_objects, "ground truth,", len(objects), "predicted", flush=True)
     handles = [plt.Line2D([], [], marker="s", ls="", color=CLASS_COLORS[k][:3], label=name)
                for k, name in enumerate(CLASS_NAMES)]

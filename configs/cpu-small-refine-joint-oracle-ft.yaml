@@ -15,3 +15,7 @@ shape:
   # mesh (rfdnet.mesh.agreement, not in the paper), set in the weights by export-weights
   # --mesh-score-distance; chosen on 24 validation rooms (docs/results/mesh_score_distance.md).
   mesh_score_distance: 0.04
+  # Each placed box whose bottom ends within 0.1 m of the scan's floor made to end on it, its top kept
+  # (rfdnet.geometry.floor, not in the paper), set in the weights by export-weights
+  # --floor-snap-distance; chosen on 24 validation rooms (docs/results/floor_snap.md).
+  floor_snap_distance: 0.1
