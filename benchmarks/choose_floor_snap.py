@@ -20,7 +20,7 @@ import time
 import numpy as np
 import torch
 
-from choose_mesh_score_distance import choice_args, split_maps, write_choice_report
+from choice_report import choice_args, split_maps, write_choice_report
 from rfdnet.api import load_model, prepare_points, upsampling_steps
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.errors import run_script

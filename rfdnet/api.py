@@ -38,7 +38,8 @@ class DetectedObject:
     mesh is None when the occupancy field of the object has no surface (nothing above 0.5).
     detection_score: objectness x class probability, what a score threshold applies to; score is
     the same, times the mesh's agreement with the object's points when the weights weigh scores
-    by it (ShapeConfig.mesh_score_distance), and objects rank by it.
+    by it (ShapeConfig.mesh_score_distance), and objects rank by it. box is the box that places
+    the mesh: refined, fitted to the points and ended on the floor as the weights' ShapeConfig says.
     """
 
     class_name: str
