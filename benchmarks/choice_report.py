@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import argparse
 
+import numpy as np
+
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.errors import InputError
-from rfdnet.eval.completion import completion_ap
+from rfdnet.eval.completion import completion_ap, completion_overlaps
 from rfdnet.fileio import write_text
 from rfdnet.mesh.agreement import agreement
 from split_args import split_parser
@@ -24,6 +26,13 @@ def completion_maps(scenes: list[dict], scale: float) -> dict:
                            [s["overlaps"] for s in scenes])
     return {"mAP@0.25": result[0.25]["mAP"], "mAP@0.5": result[0.5]["mAP"], "AP@0.5": result[0.5]["AP"],
             "rooms": len(scenes)}
+
+
+def room_record(meshed: dict, truth: dict) -> dict:
+    """What completion_maps needs of one room: its meshed detections' classes, scores and completion
+    overlaps with its ground truth (rfdnet.evaluate.ground_truth), and the GT classes."""
+    return {"classes": np.asarray(meshed["classes"]), "scores": np.asarray(meshed["scores"], np.float64),
+            "overlaps": completion_overlaps(meshed, truth), "gt_classes": np.asarray(truth["classes"])}
 
 
 def split_maps(scenes: list[dict], choose: int, scale: float) -> tuple[dict, dict | None, dict]:

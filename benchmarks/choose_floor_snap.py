@@ -17,14 +17,12 @@ import dataclasses
 import gc
 import time
 
-import numpy as np
 import torch
 
-from choice_report import choice_args, split_maps, write_choice_report
+from choice_report import choice_args, room_record, split_maps, write_choice_report
 from rfdnet.api import load_model, prepare_points, upsampling_steps
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.errors import run_script
-from rfdnet.eval.completion import completion_overlaps
 from rfdnet.evaluate import MESH_SCORE_FLOOR, ground_truth
 
 
@@ -49,9 +47,7 @@ def main() -> None:
             meshed = network.reconstruct(points, per_class=True, score_threshold=MESH_SCORE_FLOOR,
                                          upsampling_steps=steps, detector_outputs=outputs,
                                          decoder_dtype=model.decoder_dtype)[0]
-            scenes[t].append({"classes": np.asarray(meshed["classes"]),
-                              "scores": np.asarray(meshed["scores"], np.float64),
-                              "overlaps": completion_overlaps(meshed, truth), "gt_classes": np.asarray(truth["classes"])})
+            scenes[t].append(room_record(meshed, truth))
             del meshed
         del truth
         gc.collect()  # a room's meshes sit in reference cycles (rfdnet.evaluate.score_split)

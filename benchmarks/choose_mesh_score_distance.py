@@ -21,11 +21,10 @@ import time
 
 import numpy as np
 
-from choice_report import choice_args, split_maps, write_choice_report
+from choice_report import choice_args, room_record, split_maps, write_choice_report
 from rfdnet.api import load_model, upsampling_steps
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.errors import run_script
-from rfdnet.eval.completion import completion_overlaps
 from rfdnet.evaluate import ground_truth, predict_scene
 
 
@@ -43,9 +42,7 @@ def main() -> None:
         scene = load_scene(scene_path(args.data, scene_id))
         _, meshed = predict_scene(network, scene, index, steps, model.decoder_dtype)
         truth = ground_truth(args.data, scene)
-        scenes.append({"classes": np.asarray(meshed["classes"]), "scores": np.asarray(meshed["scores"], np.float64),
-                       "distances": np.asarray(meshed["mesh_distances"], np.float64),
-                       "overlaps": completion_overlaps(meshed, truth), "gt_classes": np.asarray(truth["classes"])})
+        scenes.append(room_record(meshed, truth) | {"distances": np.asarray(meshed["mesh_distances"], np.float64)})
         del meshed, truth
         gc.collect()  # a room's meshes sit in reference cycles (rfdnet.evaluate.score_split)
         print(f"{index + 1}/{len(scene_ids)} {scene_id}", flush=True)

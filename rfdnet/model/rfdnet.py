@@ -191,18 +191,19 @@ class RfDNet(nn.Module):
         points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
         "detection_scores" (M,), "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame]
         (M,), "mesh_distances" (M,) metres}; rows that share a proposal (per_class) share its mesh.
-        A mesh distance is the mean distance from the cluster points the denoiser calls the object's to
-        its placed mesh (rfdnet.mesh.agreement.mean_point_distance). upsampling_steps: MISE refinements of the 32^3 grid (default from the config:
-        2 -> 128^3). detector_outputs: the detector's outputs on `points` when the caller already has
-        them. decoder_dtype: what the decoder's blocks compute in
-        (`rfdnet.model.precision`). A mesh is the iso-surface at the threshold of its proposal's most
-        likely class (ShapeConfig.class_thresholds). With box refinement, "boxes" are the refined
-        boxes, which place the meshes; with ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes
-        moved them to, with their meshes; with ShapeConfig.floor_snap_distance > 0, those that end near
-        the scan's floor end on it (rfdnet.geometry.floor). "detection_scores" are postprocess's, to which
-        score_threshold applies; "scores" are the same, or with ShapeConfig.mesh_score_distance > 0
-        each times exp(-mesh distance / mesh_score_distance) (rfdnet.mesh.agreement), the rows sorted
-        again by them.
+        A mesh distance is the mean distance from the cluster points the denoiser calls the object's
+        to its placed mesh (rfdnet.mesh.agreement.mean_point_distance). upsampling_steps: MISE
+        refinements of the 32^3 grid (default from the config: 2 -> 128^3). detector_outputs: the
+        detector's outputs on `points` when the caller already has them. decoder_dtype: what the
+        decoder's blocks compute in (`rfdnet.model.precision`). A mesh is the iso-surface at the
+        threshold of its proposal's most likely class (ShapeConfig.class_thresholds). With box
+        refinement, "boxes" are the refined boxes, which place the meshes; with
+        ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes moved them to, with their meshes;
+        with ShapeConfig.floor_snap_distance > 0, those that end near the scan's floor end on it
+        (rfdnet.geometry.floor). "detection_scores" are postprocess's, to which score_threshold
+        applies; "scores" are the same, or with ShapeConfig.mesh_score_distance > 0 each times
+        exp(-mesh distance / mesh_score_distance) (rfdnet.mesh.agreement), the rows sorted again by
+        them.
         """
         sc = self.config.shape
         steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
