@@ -1,5 +1,6 @@
-# The config of the weights shipped before the mixed1500 completion stage: cpu-small-refine-joint-oracle-ft.yaml, whose run trained the box
-# refiner after the joint stage on the branch from the 18000-step oracle
+# The config of the weights shipped before the mixed1500 completion stage:
+# cpu-small-refine-joint-oracle-ft.yaml, whose run trained the box refiner after the joint stage on
+# the branch from the 18000-step oracle
 # (rfdnet train --config configs/cpu-small-refine-joint-oracle-ft.yaml --stage refine
 #  --init runs/joint-oracle-long/last.pt --data data/mixed600, checkpoints/refine-joint-oracle-long),
 # with the iso-levels chosen for those weights. The levels are not used in training, so this file
