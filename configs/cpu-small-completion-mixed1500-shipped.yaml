@@ -1,5 +1,6 @@
-# The shipped weights' config: cpu-small-completion-mixed1500.yaml, whose run trained the shape branch
-# of the weights shipped before (checkpoints/refine-joint-oracle-long) on mixed1500's 1440 rooms
+# The config of the weights shipped before the mixed3000 rooms (sha256 c824d533):
+# cpu-small-completion-mixed1500.yaml, whose run trained the shape branch of the weights shipped
+# before those (checkpoints/refine-joint-oracle-long) on mixed1500's 1440 rooms
 # (rfdnet train --config configs/cpu-small-completion-mixed1500.yaml --stage completion
 #  --init runs/refine-joint-oracle-long/last.pt --data data/mixed1500, checkpoints/completion-mixed1500),
 # with the test-time settings of the weights before it, which training does not read; export-weights
