@@ -5,7 +5,9 @@
 # Three epochs of 368 steps: about the steps of the mixed1500 run, each room seen three times.
 # The rate starts where that run started and halves every epoch.
 # Stopped after epoch 2 of 3 (last.pt of epoch 2, rates 5e-5 then 2.5e-5): the host's CPU steal rose to
-# about 40% of the 2 cores and steps went from 2.9 s to 7-9 s.
+# 40-50% of the 2 cores and steps went from 2.9 s to 7-9 s.
+# Shipped: validation IoU at 32^3 0.662 -> 0.676 on 24 rooms; on the test split it fell 0.630 -> 0.622
+# while completion mAP@0.5 rose 0.486 -> 0.531 (docs/results/shape.md).
 # rfdnet train --stage completion --init rfdnet/weights/rfdnet-synth.safetensors --data data/mixed3000
 base: cpu-small-completion-mixed1500.yaml
 train:
