@@ -8,6 +8,8 @@
 # 40-50% of the 2 cores and steps went from 2.9 s to 7-9 s.
 # Shipped: validation IoU at 32^3 0.662 -> 0.676 on 24 rooms; on the test split it fell 0.630 -> 0.622
 # while completion mAP@0.5 rose 0.486 -> 0.531 (docs/results/shape.md).
+# A later session ran epoch 3 with --resume (checkpoints/completion-mixed3000-ep3): validation IoU at 32^3
+# 0.675, completion mAP@0.5 0.530; not kept, the two-epoch weights stay shipped.
 # rfdnet train --stage completion --init rfdnet/weights/rfdnet-synth.safetensors --data data/mixed3000
 base: cpu-small-completion-mixed1500.yaml
 train:
