@@ -7,7 +7,8 @@
 base: cpu-small-completion-mixed3000.yaml
 shape:
   # Chosen for the weights before the mixed1500 stage, on 20 validation rooms
-  # (docs/results/mesh_threshold_joint_oracle_long.md); not chosen again for these.
+  # (docs/results/mesh_threshold_joint_oracle_long.md). Chosen again for these in a later session
+  # (docs/results/mesh_threshold_shipped_mixed3000.md): validation moved too little, so these stay.
   mesh_threshold: 0.65
   mesh_class_thresholds: [0.85, 0.7, 0.5, 0.65, 0.7, 0.6, 0.5, 0.65]   # table chair bookshelf sofa trash_bin cabinet display bathtub
   mesh_fit_iterations: 15
