@@ -1,10 +1,12 @@
 """`rfdnet evaluate` in both AP modes from one pass of the network over a split.
 
     python benchmarks/eval_model.py --weights W --data DIR [--split test] [--resolution 128] [--precision auto]
-        --out-prefix PREFIX
+        [--mise-start 32] --out-prefix PREFIX
 
 Writes PREFIX.voc07.json and PREFIX.area.json, the documents `rfdnet evaluate --ap-mode voc07|area`
-writes, plus the seconds the network took (meshes included, scoring not).
+writes, plus the seconds the network took (meshes included, scoring not). --mise-start replaces the
+weights' first MISE grid (ShapeConfig.mesh_resolution0); --resolution then counts from it, so
+`--mise-start 64 --resolution 64` evaluates every point of a 64^3 grid.
 """
 
 from __future__ import annotations
@@ -29,10 +31,13 @@ def main() -> None:
     parser.add_argument("--resolution", type=int, default=None)
     parser.add_argument("--max-scenes", type=int, default=None)
     parser.add_argument("--precision", choices=PRECISIONS, default="auto")
+    parser.add_argument("--mise-start", type=int, choices=(16, 32, 64, 128), default=None)
     parser.add_argument("--out-prefix", required=True)
     args = parser.parse_args()
     model = load_model(args.weights, precision=args.precision)
     network = model.network
+    if args.mise_start is not None:
+        network.config.shape.mesh_resolution0 = args.mise_start
     steps = upsampling_steps(network.config, args.resolution)
     start = time.perf_counter()
     scores = score_split(network, args.data, args.split, steps, args.max_scenes, model.decoder_dtype)
