@@ -7,7 +7,6 @@ Writes docs/results/detector_speed.md. Run it on a quiet machine: other jobs inf
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 
@@ -17,14 +16,14 @@ from timing import best_seconds
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.model.detector import VoteNetDetector, postprocess
 from rfdnet.fileio import write_text
 from rfdnet.model.losses import detection_loss
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--batch", type=int, default=8)
     parser.add_argument("--repeats", type=int, default=3)

@@ -12,7 +12,6 @@ far apart the two meshes are.
 
 from __future__ import annotations
 
-import argparse
 import os
 import platform
 import time
@@ -25,7 +24,7 @@ from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.shape_sampling import QUERY_BOUND
-from rfdnet.errors import InputError, run_script
+from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import write_text
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
 from rfdnet.model.detector import decode_boxes, postprocess
@@ -57,7 +56,7 @@ def timed(fn):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True)
     parser.add_argument("--data", required=True)
     parser.add_argument("--scenes", type=int, default=2)

@@ -10,7 +10,6 @@ true solid is known, against the plain voxelise-fill-remesh alternative.
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 import time
@@ -34,7 +33,7 @@ from rfdnet.data.shape_sampling import sample_shape  # noqa: E402
 from rfdnet.data.shapes.library import ERRORS_FILE, LOG_FILE, read_index  # noqa: E402
 from rfdnet.data.shapes.sweethome3d import piece_class, read_catalog  # noqa: E402
 from rfdnet.data.shapes.watertight import make_watertight, simplify  # noqa: E402
-from rfdnet.errors import run_script  # noqa: E402
+from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
 from rfdnet.fileio import atomic_path, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -309,7 +308,7 @@ def report(lib: Path, catalogs: list[Path], md_path: Path, png_path: Path) -> st
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--lib", default=str(ROOT / "data" / "cad_lib"))
     parser.add_argument("--catalogs", nargs="*", default=[
         "/usr/share/sweethome3d/furniture/BlendSwap-CC-0.sh3f", "/usr/share/sweethome3d/furniture/BlendSwap-CC-BY.sh3f"])

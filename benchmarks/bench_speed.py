@@ -34,7 +34,7 @@ from timing import median_seconds
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model, prepare_points
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.weights import DEFAULT_WEIGHTS
@@ -91,7 +91,7 @@ def fit_line(rows: list[dict]) -> tuple[float, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", default=str(DEFAULT_WEIGHTS))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--precisions", default="fp32,auto", help="comma-separated decoder precisions")

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, load_shape, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
 from rfdnet.geometry.transforms import canonical_to_scene
 
@@ -137,7 +137,7 @@ def report(args: argparse.Namespace, seconds: float, load: tuple[float, float], 
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=200)
     parser.add_argument("--points", type=int, default=80_000)
     parser.add_argument("--workers", type=int, default=2)

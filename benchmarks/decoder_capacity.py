@@ -33,7 +33,7 @@ import torch.nn.functional as F
 
 from rfdnet.data.dataset import occupancy_targets, sample_indices
 from rfdnet.data.scene import load_scene, load_shape, read_split, scene_path
-from rfdnet.errors import InputError, run_script
+from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import atomic_path, check_output_file, write_text
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.geometry.transforms import rotz, scene_to_canonical
@@ -150,7 +150,7 @@ def train_one(train: dict[str, torch.Tensor], val: dict[str, torch.Tensor], widt
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--runs", default="partial:128,partial:256,jittered:128,complete:128",
                         help="inputs:decoder width pairs, comma-separated; inputs: " + ", ".join(INPUTS))

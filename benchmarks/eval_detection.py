@@ -9,7 +9,6 @@ the config's num_points drawn with seed = scene index, as `rfdnet evaluate` draw
 
 from __future__ import annotations
 
-import argparse
 import json
 import shutil
 import time
@@ -21,7 +20,7 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import RfDNetConfig, config_from_dict
 from rfdnet.api import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import write_text
 from rfdnet.model.detector import VoteNetDetector, postprocess
@@ -30,7 +29,7 @@ from rfdnet.train.metrics_log import read_records
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--data", required=True)
     parser.add_argument("--split", default="test")

@@ -11,12 +11,11 @@ weights' first MISE grid (ShapeConfig.mesh_resolution0); --resolution then count
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 
 from rfdnet.api import load_model, upsampling_steps
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.model.precision import PRECISIONS
 from rfdnet.eval.ap import AP_MODES
 from rfdnet.evaluate import assemble_metrics, format_metrics, run_fields, score_split
@@ -24,7 +23,7 @@ from rfdnet.fileio import write_text
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True)
     parser.add_argument("--data", required=True)
     parser.add_argument("--split", default="test")

@@ -9,7 +9,6 @@ Writes docs/images/shapes_gallery.png and prints the mean seconds per object of 
 
 from __future__ import annotations
 
-import argparse
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
 from rfdnet.data.synth.furniture import DISTRACTOR_KINDS, build_distractor, make_furniture, object_shape  # noqa: E402
 from rfdnet.data.synth.sources import ObjectShape  # noqa: E402
-from rfdnet.errors import run_script  # noqa: E402
+from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
 
 LIGHT = np.array([0.5, -0.3, 0.8]) / np.linalg.norm([0.5, -0.3, 0.8])
 ELEV, AZIM = 22.0, -40.0  # camera in front (+x) and to the right (-y)
@@ -55,7 +54,7 @@ def draw(ax, shape: ObjectShape, color: np.ndarray) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--columns", type=int, default=6)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("docs/images/shapes_gallery.png"))

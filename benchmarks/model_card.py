@@ -12,13 +12,12 @@ evaluate JSONs as written.
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 from pathlib import Path
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
 from rfdnet.train.metrics_log import read_records
 from rfdnet.weights import read_metadata
@@ -58,7 +57,7 @@ def table(metrics: dict) -> list[str]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True)
     parser.add_argument("--run", action="append", default=[], help="STAGE=RUN_DIR:EPOCH, in training order")
     parser.add_argument("--metrics", action="append", default=[], help="rfdnet evaluate JSON (one per AP mode)")

@@ -17,13 +17,12 @@ then has to relearn its input frame, which the completion stage's segmentation l
 
 from __future__ import annotations
 
-import argparse
 import pickle
 from pathlib import Path
 
 import torch
 
-from rfdnet.errors import InputError, run_script
+from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import check_output_file
 from rfdnet.weights import load_weights, read_metadata, save_weights
 
@@ -46,7 +45,7 @@ def transplant(network: torch.nn.Module, oracle: dict) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True, help="the network to start from (.safetensors)")
     parser.add_argument("--oracle", required=True, help="benchmarks/decoder_capacity.py --save output")
     parser.add_argument("--out", required=True)

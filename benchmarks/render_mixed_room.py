@@ -7,7 +7,6 @@ ground-truth mesh placed by its box, coloured by where its shape came from.
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -20,14 +19,14 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 from rfdnet.classes import CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, scene_path  # noqa: E402
-from rfdnet.errors import run_script  # noqa: E402
+from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
 from rfdnet.model.rfdnet import place_mesh  # noqa: E402
 
 COLORS = {"procedural": (0.93, 0.55, 0.2), "cad": (0.25, 0.5, 0.85)}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
     parser.add_argument("--scene", required=True)
     parser.add_argument("--out", required=True)

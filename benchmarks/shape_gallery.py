@@ -9,7 +9,6 @@ polygons in class colours; the prediction uses 64^3 grids to keep the polygon co
 
 from __future__ import annotations
 
-import argparse
 
 import matplotlib
 
@@ -21,7 +20,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rfdnet.api import load_model  # noqa: E402
 from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path  # noqa: E402
-from rfdnet.errors import run_script  # noqa: E402
+from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
 from rfdnet.fileio import atomic_path  # noqa: E402
 from rfdnet.model.rfdnet import place_mesh  # noqa: E402
 
@@ -49,7 +48,7 @@ def draw_meshes(ax, points: np.ndarray, meshes: list, classes: list[int], title:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True)
     parser.add_argument("--data", required=True)
     parser.add_argument("--scenes", type=int, default=3)

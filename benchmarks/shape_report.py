@@ -11,12 +11,11 @@ the frozen detector the completion stage used) gives the w/o-joint detection row
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.errors import run_script
+from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
 
 TARGETS = {"completion mAP@0.5 (VOC07)": 0.45, "reconstruction IoU at 32³": 0.65}
@@ -27,7 +26,7 @@ def load(prefix: str) -> dict[str, dict]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--without-joint", default=None)
     parser.add_argument("--without-joint-detection", default=None)
     parser.add_argument("--with-joint", required=True)

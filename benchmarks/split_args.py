@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
+from rfdnet.errors import ArgumentParser
 
 
-def split_parser(description: str, max_scenes: int, out: str, many_weights: bool = True) -> argparse.ArgumentParser:
+def split_parser(description: str, max_scenes: int, out: str, many_weights: bool = True) -> ArgumentParser:
     """A parser with --weights (repeatable when many_weights), --data, --split (default val),
     --max-scenes and --out, with the given defaults."""
-    parser = argparse.ArgumentParser(description=description)
+    parser = ArgumentParser(description=description)
     parser.add_argument("--weights", action="append" if many_weights else "store", required=True)
     parser.add_argument("--data", required=True)
     parser.add_argument("--split", default="val")

@@ -11,13 +11,8 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.errors import InputError
+from rfdnet.errors import ArgumentParser, InputError
 from rfdnet.model.precision import PRECISIONS
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, not argparse's usage block
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def _bounded_int(text: str, least: int, what: str) -> int:
@@ -187,8 +182,8 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = ArgumentParser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
 
     p = sub.add_parser("synth", help="generate a synthetic dataset of scanned procedural rooms")
     p.add_argument("--out", required=True, help="dataset root to write (resumes if it exists)")
@@ -284,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_export_weights)
 
     p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")
-    datasets = p.add_subparsers(dest="dataset", required=True, parser_class=_Parser)
+    datasets = p.add_subparsers(dest="dataset", required=True, parser_class=ArgumentParser)
     p = datasets.add_parser("scannet", help="ScanNet v2 scans + Scan2CAD alignments + ShapeNetCore v2 models")
     p.add_argument("--scannet", required=True, help="ScanNet v2 scans/ folder (scans/<scene>/...)")
     p.add_argument("--scan2cad", required=True, help="Scan2CAD full_annotations.json")
@@ -296,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_prepare_scannet)
 
     p = sub.add_parser("shapes", help="CAD shape libraries")
-    shapes = p.add_subparsers(dest="shapes_command", required=True, parser_class=_Parser)
+    shapes = p.add_subparsers(dest="shapes_command", required=True, parser_class=ArgumentParser)
     p = shapes.add_parser("import", help="import CAD models as watertight, canonical, sampled shapes")
     p.add_argument("--source", required=True, choices=("sweethome3d", "shapenet", "meshes"), help="kind of input")
     p.add_argument("--out", required=True, help="library folder to write (resumes if it exists)")

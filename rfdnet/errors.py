@@ -3,6 +3,7 @@ as one line and exit with code 2."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 from typing import Callable
@@ -10,6 +11,13 @@ from typing import Callable
 
 class InputError(ValueError):
     """Bad input from the user: a missing or malformed file, an invalid argument, a refused overwrite."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser with a bad flag worded as one line, not argparse's usage block."""
+
+    def error(self, message: str) -> None:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
 def run_script(main: Callable[[], object]) -> None:

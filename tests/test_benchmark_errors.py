@@ -40,6 +40,11 @@ def test_run_script_lets_other_errors_through():
     ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
+    # flags argparse itself refuses: one line too, not its usage block
+    ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
+    ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
+    ("choose_floor_snap.py", ["--weights", "w", "--data", "d", "--max-scenes", "many"]),
+    ("bench_mesh.py", ["--data", "d"]),
 ])
 def test_a_benchmark_given_a_missing_file_or_a_bad_flag_prints_one_line(script, args, tmp_path):
     result = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], capture_output=True, text=True,
