@@ -17,9 +17,10 @@ train:
   lr_step_epochs: 50                     # paper 80: halve twice within the shorter schedule
   val_every: 5
   num_workers: 1                         # 2 cores: one loader process keeps up with the model
-# The shape branch at a quarter of the paper's width, so that a training step of 8 scenes takes
-# about 2 s on 2 cores (the paper's sizes: about 30 s): half the cluster points, the proposals
-# kept per scene (N_d), the training queries and the code size; half-width encoder and decoder.
+# The shape branch at a quarter of the paper's width, so that a completion step of 8 scenes takes
+# about 2.5 s on 2 cores (the paper's sizes: 44 s; benchmarks/shape_step_time.py): half the cluster
+# points, the proposals kept per scene (N_d), the training queries and the code size; half-width
+# encoder and decoder.
 shape:
   num_proposals: 5                       # paper 10
   group_points: 512                      # paper 1024

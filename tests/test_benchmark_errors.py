@@ -40,6 +40,7 @@ def test_run_script_lets_other_errors_through():
     ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
+    ("shape_step_time.py", ["--data", "nowhere"]),
     # flags argparse itself refuses: one line too, not its usage block
     ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
     ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
