@@ -12,15 +12,16 @@ batches, so that the times are the network's. Run it on a quiet machine.
 from __future__ import annotations
 
 import dataclasses
-import math
-import time
+import statistics
 
 import torch
+
+from timing import time_calls
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.errors import ArgumentParser, InputError, run_script
-from rfdnet.train.trainer import Stage, build_model, parameter_groups, stage_loss
+from rfdnet.train.trainer import Stage, build_model, parameter_groups, scene_dataset_args, train_step
 
 PAPER_SHAPE = dict(num_proposals=10, group_points=1024, code_dim=512, encoder_hidden=256, decoder_width=256,
                    num_queries=2048)
@@ -28,28 +29,17 @@ PAPER_SHAPE = dict(num_proposals=10, group_points=1024, code_dim=512, encoder_hi
 
 def step_seconds(config, data: str, steps: int) -> tuple[list[float], int]:
     """-> (seconds of each training step, trainable parameters) of a completion-stage model."""
+    stage = Stage.COMPLETION
     mean_sizes = mean_sizes_from_split(data, "train")
-    model = build_model(Stage.COMPLETION, config, mean_sizes)
-    optimizer = torch.optim.Adam(parameter_groups(model, Stage.COMPLETION, config))
-    dataset = SceneDataset(data, "train", augment=True, num_points=config.data.num_points,
-                           max_objects=config.data.max_objects, seed=0, mean_sizes=mean_sizes,
-                           num_heading_bins=config.detector.num_heading_bins,
-                           max_rotation=math.radians(config.data.max_rotation_deg),
-                           scale_range=config.data.scale_range, num_queries=config.shape.num_queries)
+    model = build_model(stage, config, mean_sizes)
+    optimizer = torch.optim.Adam(parameter_groups(model, stage, config))
+    dataset = SceneDataset(data, "train", augment=True, **scene_dataset_args(config, stage, mean_sizes))
     size = config.train.batch_size
     if len(dataset) < steps * size:
         raise InputError(f"{data}: {len(dataset)} training rooms, {steps * size} needed for {steps} steps")
-    batches = [collate([dataset[i * size + j] for j in range(size)]) for i in range(steps)]
+    batches = iter([collate([dataset[i * size + j] for j in range(size)]) for i in range(steps)])
     model.train()
-    seconds = []
-    for batch in batches:
-        start = time.perf_counter()
-        outputs = model(batch["points"], batch, occupancy=True)
-        loss, _ = stage_loss(Stage.COMPLETION, outputs, batch, config)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        seconds.append(time.perf_counter() - start)
+    seconds = time_calls(lambda: train_step(model, next(batches), optimizer, stage, config), steps, warmup=0)
     return seconds, sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 
@@ -65,7 +55,7 @@ def main() -> None:
                          ("paper shape", dataclasses.replace(base, shape=dataclasses.replace(base.shape, **PAPER_SHAPE)))):
         seconds, parameters = step_seconds(config, args.data, args.steps)
         print(f"{name}: {parameters} trainable parameters, step seconds "
-              f"{', '.join(f'{s:.2f}' for s in seconds)} (median {sorted(seconds)[len(seconds) // 2]:.2f})", flush=True)
+              f"{', '.join(f'{s:.2f}' for s in seconds)} (median {statistics.median(seconds):.2f})", flush=True)
 
 
 if __name__ == "__main__":

@@ -265,6 +265,17 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+def scene_dataset_args(config: RfDNetConfig, stage: Stage, mean_sizes: np.ndarray) -> dict[str, Any]:
+    """SceneDataset's keyword arguments (all but root, split and augment) for a stage's training set:
+    occupancy queries only where the stage trains the decoder."""
+    return dict(
+        num_points=config.data.num_points, max_objects=config.data.max_objects, seed=config.train.seed,
+        mean_sizes=mean_sizes, num_heading_bins=config.detector.num_heading_bins,
+        max_rotation=math.radians(config.data.max_rotation_deg), scale_range=config.data.scale_range,
+        num_queries=config.shape.num_queries if stage.has_shapes and stage is not Stage.REFINE else 0,
+    )
+
+
 def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx: DistContext,
          device: torch.device, *, resume: bool, init: Path | None = None,
          init_detector: Path | None = None) -> TrainResult:
@@ -293,12 +304,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         initial = None
         mean_sizes = mean_sizes_from_split(data_root, "train")
 
-    dataset_args = dict(
-        num_points=config.data.num_points, max_objects=config.data.max_objects, seed=tc.seed,
-        mean_sizes=mean_sizes, num_heading_bins=config.detector.num_heading_bins,
-        max_rotation=math.radians(config.data.max_rotation_deg), scale_range=config.data.scale_range,
-        num_queries=config.shape.num_queries if stage.has_shapes and stage is not Stage.REFINE else 0,
-    )
+    dataset_args = scene_dataset_args(config, stage, mean_sizes)
     train_set = SceneDataset(data_root, "train", augment=config.data.augment, **dataset_args)
     # Validation scores boxes only: no occupancy targets to load.
     val_set = SceneDataset(data_root, "val", augment=False, **(dataset_args | {"num_queries": 0}))
@@ -397,6 +403,20 @@ def _to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tens
     return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
 
 
+def train_step(net: nn.Module, batch: dict[str, Tensor], optimizer: torch.optim.Optimizer, stage: Stage,
+               config: RfDNetConfig) -> dict[str, float]:
+    """One optimiser step of a stage on one batch (on the net's device) -> its loss terms."""
+    if stage.has_shapes:
+        outputs = net(batch["points"], batch, occupancy=stage is not Stage.REFINE)
+    else:
+        outputs = net(batch["points"])
+    loss, terms = stage_loss(stage, outputs, batch, config)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return terms
+
+
 def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Optimizer, stage: Stage,
                  config: RfDNetConfig, device: torch.device, ctx: DistContext, *, desc: str, global_step: int
                  ) -> tuple[dict[str, float], int]:
@@ -406,15 +426,7 @@ def _train_epoch(net: nn.Module, loader: DataLoader, optimizer: torch.optim.Opti
     steps = 0
     progress = tqdm(loader, desc=desc, disable=not ctx.is_main, dynamic_ncols=True)
     for batch in progress:
-        batch = _to_device(batch, device)
-        if stage.has_shapes:
-            outputs = net(batch["points"], batch, occupancy=stage is not Stage.REFINE)
-        else:
-            outputs = net(batch["points"])
-        loss, terms = stage_loss(stage, outputs, batch, config)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        terms = train_step(net, _to_device(batch, device), optimizer, stage, config)
         global_step += 1
         steps += 1
         for k, v in terms.items():
