@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scene import load_scene, read_split, scene_path
-from rfdnet.data.shape_sampling import QUERY_BOUND
+from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import write_text
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid

@@ -121,7 +121,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> None:
-    from rfdnet.demo import run_demo
+    from rfdnet.commands.demo import run_demo
 
     run_demo(args.out, seed=args.seed, weights=args.weights, resolution=args.resolution,
              score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision)
@@ -156,7 +156,7 @@ def _cmd_shapes_import(args: argparse.Namespace) -> None:
 
 
 def _cmd_infer(args: argparse.Namespace) -> None:
-    from rfdnet.infer import run_infer
+    from rfdnet.commands.infer import run_infer
 
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
@@ -164,7 +164,7 @@ def _cmd_infer(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
-    from rfdnet.evaluate import evaluate_model
+    from rfdnet.commands.evaluate import evaluate_model
 
     evaluate_model(args.data, args.split, args.weights, out=args.out, resolution=args.resolution,
                    ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force,
@@ -173,7 +173,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 
 def _cmd_export_weights(args: argparse.Namespace) -> None:
     from rfdnet.fileio import check_output_file
-    from rfdnet.weights import export_checkpoint
+    from rfdnet.train.checkpoint import export_checkpoint
 
     check_output_file(args.out, args.force)
     stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds,

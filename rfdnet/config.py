@@ -102,11 +102,6 @@ class ShapeConfig:
     num_queries: int = 2048  # occupancy queries per object in training: half inside, half outside
     lambda_seg: float = 100.0  # λ_seg, foreground segmentation inside L_shape
     lambda_shape: float = 5e-3  # λ in L = L_box + λ L_shape
-    # Not in the paper: in training, the proposal feature reaches the skip-propagation encoder for all
-    # but this share of the kept proposals (zeroed for the others), so that the code learns from the
-    # points too. Tried and not shipped (docs/results/shape.md): the encoder then read its points,
-    # and scored lower.
-    feature_dropout: float = 0.0
     # Not in the paper: a box residual regressed from each proposal's points (rfdnet.model.box_refiner),
     # trained inside L_shape with weight lambda_refine and Adam rate refiner_lr in every shape stage;
     # the meshes are placed by the refined boxes.
@@ -114,6 +109,23 @@ class ShapeConfig:
     refiner_hidden: int = 128
     lambda_refine: float = 100.0
     refiner_lr: float = 1e-3
+
+    def __post_init__(self) -> None:
+        if self.align_max_delta < 0.0:
+            raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
+
+
+@dataclass
+class InferenceConfig:
+    """The test-time pipeline (rfdnet.pipeline): how detections become placed meshes.
+
+    Stored in a weights file beside its network (rfdnet.weights), not read by training. Every step
+    that is not in the paper has a field whose off value gives the paper's method.
+    """
+
+    # Not in the paper: each box corrected by the network's box refiner (when it has one) before
+    # its points are encoded; False: the detector's boxes.
+    refine_boxes: bool = True
     mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
     mesh_upsampling_steps: int = 2
     mesh_threshold: float = 0.5
@@ -134,22 +146,18 @@ class ShapeConfig:
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
         if not all(0.0 < t < 1.0 for t in levels):
-            raise InputError(f"shape: mesh thresholds must lie in (0, 1), got {list(levels)}")
+            raise InputError(f"inference: mesh thresholds must lie in (0, 1), got {list(levels)}")
+        if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
+            raise InputError(f"inference: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
+                             f"got {len(self.mesh_class_thresholds)}")
         if self.mesh_fit_iterations < 0:
-            raise InputError(f"shape: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
+            raise InputError(f"inference: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
         if not 0.0 <= self.mesh_score_distance < float("inf"):
-            raise InputError(f"shape: mesh_score_distance must be a finite number >= 0 (0: detection scores), "
+            raise InputError(f"inference: mesh_score_distance must be a finite number >= 0 (0: detection scores), "
                              f"got {self.mesh_score_distance}")
         if not 0.0 <= self.floor_snap_distance < float("inf"):
-            raise InputError(f"shape: floor_snap_distance must be a finite number >= 0 (0: off), "
+            raise InputError(f"inference: floor_snap_distance must be a finite number >= 0 (0: off), "
                              f"got {self.floor_snap_distance}")
-        if self.align_max_delta < 0.0:
-            raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
-        if not 0.0 <= self.feature_dropout < 1.0:
-            raise InputError(f"shape: feature_dropout must lie in [0, 1), got {self.feature_dropout}")
-        if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
-            raise InputError(f"shape: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
-                             f"got {len(self.mesh_class_thresholds)}")
 
     def class_thresholds(self) -> tuple[float, ...]:
         """The mesh iso-level of each class -> (NC,) floats."""
@@ -185,6 +193,7 @@ class RfDNetConfig:
     detector: DetectorConfig = field(default_factory=DetectorConfig)
     data: DataConfig = field(default_factory=DataConfig)
     shape: ShapeConfig = field(default_factory=ShapeConfig)
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
@@ -244,10 +253,41 @@ def config_to_dict(config: Any) -> dict:
     return plain(config)
 
 
+# Configs written before InferenceConfig existed held its fields in `shape:` (weights format 1,
+# checkpoints and YAML files of that time); they still load, the fields moved.
+_MOVED_TO_INFERENCE = ("mesh_resolution0", "mesh_upsampling_steps", "mesh_threshold", "mesh_class_thresholds",
+                       "mesh_fit_iterations", "mesh_score_distance", "floor_snap_distance")
+
+
+def _upgrade(data: dict) -> dict:
+    """An RfDNetConfig mapping of any earlier layout in the current one."""
+    shape = data.get("shape")
+    if not isinstance(shape, dict):
+        return data
+    shape = dict(shape)
+    if shape.get("feature_dropout", 0.0) not in (0, 0.0):
+        raise InputError("config key 'shape.feature_dropout' was removed (an experiment not kept); drop it")
+    shape.pop("feature_dropout", None)
+    moved = {key: shape.pop(key) for key in _MOVED_TO_INFERENCE if key in shape}
+    inference = data.get("inference", {})
+    if moved and isinstance(inference, dict):
+        clash = sorted(set(moved) & set(inference))
+        if clash:
+            raise InputError(f"config key {clash[0]!r} is given in both shape: and inference:; keep inference:")
+        inference = {**moved, **inference}
+    upgraded = {**data, "shape": shape}
+    if moved:
+        upgraded["inference"] = inference
+    return upgraded
+
+
 def config_from_dict(cls: type, data: Any, where: str = "") -> Any:
-    """Build config dataclass `cls` from nested dicts; keys left out keep their defaults."""
+    """Build config dataclass `cls` from nested dicts; keys left out keep their defaults. An
+    RfDNetConfig of an earlier layout (test-time keys under `shape:`) is read as the current one."""
     if not isinstance(data, dict):
         raise InputError(f"{where or 'config'}: expected a mapping, got {type(data).__name__}")
+    if cls is RfDNetConfig:
+        data = _upgrade(data)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)

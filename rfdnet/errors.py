@@ -13,6 +13,12 @@ class InputError(ValueError):
     """Bad input from the user: a missing or malformed file, an invalid argument, a refused overwrite."""
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (its class name when it has none), for one-line errors."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else exc.__class__.__name__
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """argparse's parser with a bad flag worded as one line, not argparse's usage block."""
 

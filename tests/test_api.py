@@ -8,14 +8,15 @@ import torch
 import trimesh
 
 from rfdnet.classes import CLASS_NAMES, REFERENCE_MEAN_SIZES
-from rfdnet.config import DataConfig, DetectorConfig, RfDNetConfig, ShapeConfig, config_to_dict
+from rfdnet.config import DataConfig, DetectorConfig, InferenceConfig, RfDNetConfig, ShapeConfig, config_to_dict
 from rfdnet.data.scene import Scene, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.shape_sampling import surface_points
 from rfdnet.data.synth.furniture import make_furniture
 from rfdnet.errors import InputError
 from rfdnet.geometry.transforms import canonical_to_scene, scene_to_canonical
 from rfdnet.model.rfdnet import RfDNet
-from rfdnet.weights import export_checkpoint, load_weights, read_metadata, save_weights
+from rfdnet.train.checkpoint import export_checkpoint
+from rfdnet.weights import load_weights, read_metadata, save_weights
 
 TINY = RfDNetConfig(
     detector=DetectorConfig(
@@ -25,8 +26,8 @@ TINY = RfDNetConfig(
     ),
     data=DataConfig(num_points=1024),
     shape=ShapeConfig(group_points=64, align_hidden=16, denoiser_hidden=16, code_dim=32, encoder_hidden=32,
-                      latent_dim=8, latent_hidden=16, decoder_width=32, decoder_blocks=2,
-                      mesh_resolution0=32, mesh_upsampling_steps=0),
+                      latent_dim=8, latent_hidden=16, decoder_width=32, decoder_blocks=2),
+    inference=InferenceConfig(mesh_resolution0=32, mesh_upsampling_steps=0),
 )
 CONFIDENT_CLASS = 1  # chair
 
@@ -143,13 +144,13 @@ def test_export_weights_command(tmp_path, capsys):
     capsys.readouterr()
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path), "--force"]) == 2
     assert "is a folder" in capsys.readouterr().err
-    # A mesh threshold chosen on validation goes into the weights' config.
-    assert read_metadata(tmp_path / "w.safetensors")["config"]["shape"]["mesh_threshold"] == 0.5
+    # A mesh threshold chosen on validation goes into the weights' inference settings.
+    assert read_metadata(tmp_path / "w.safetensors")["config"]["inference"]["mesh_threshold"] == 0.5
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "t.safetensors"),
                  "--mesh-threshold", "0.7"]) == 0
     capsys.readouterr()
-    assert read_metadata(tmp_path / "t.safetensors")["config"]["shape"]["mesh_threshold"] == 0.7
-    assert load_weights(tmp_path / "t.safetensors").config.shape.mesh_threshold == 0.7
+    assert read_metadata(tmp_path / "t.safetensors")["config"]["inference"]["mesh_threshold"] == 0.7
+    assert load_weights(tmp_path / "t.safetensors").config.inference.mesh_threshold == 0.7
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--mesh-threshold", "1.5"]) == 2
     assert "mesh thresholds must lie in (0, 1)" in capsys.readouterr().err
@@ -158,13 +159,13 @@ def test_export_weights_command(tmp_path, capsys):
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "c.safetensors"),
                  "--class-mesh-thresholds", levels]) == 0
     capsys.readouterr()
-    shape = load_weights(tmp_path / "c.safetensors").config.shape
-    assert shape.class_thresholds() == tuple(float(t) for t in levels.split(","))
+    inference = load_weights(tmp_path / "c.safetensors").config.inference
+    assert inference.class_thresholds() == tuple(float(t) for t in levels.split(","))
     # A level for all classes alone replaces the per-class levels of a checkpoint's config.
     torch.save(checkpoint | {"config": config_to_dict(load_weights(tmp_path / "c.safetensors").config)},
                tmp_path / "levels.pt")
     assert export_checkpoint(tmp_path / "levels.pt", tmp_path / "d.safetensors", mesh_threshold=0.65)
-    assert load_weights(tmp_path / "d.safetensors").config.shape.class_thresholds() == (0.65,) * 8
+    assert load_weights(tmp_path / "d.safetensors").config.inference.class_thresholds() == (0.65,) * 8
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--class-mesh-thresholds", "0.5,0.6"]) == 2
     assert "needs 8 entries" in capsys.readouterr().err
@@ -174,8 +175,9 @@ def test_export_weights_command(tmp_path, capsys):
                  "--mesh-fit-iterations", "12", "--mesh-score-distance", "0.03", "--floor-snap-distance", "0.1"]) == 0
     assert "stages: detection, joint" in capsys.readouterr().out
     refit, original = load_weights(tmp_path / "f.safetensors"), load_weights(tmp_path / "c.safetensors")
-    assert refit.config.shape == dataclasses.replace(original.config.shape, mesh_fit_iterations=12,
-                                                     mesh_score_distance=0.03, floor_snap_distance=0.1)
+    assert refit.config.inference == dataclasses.replace(original.config.inference, mesh_fit_iterations=12,
+                                                         mesh_score_distance=0.03, floor_snap_distance=0.1)
+    assert refit.config.shape == original.config.shape
     assert all(torch.equal(v, original.state_dict()[k]) for k, v in refit.state_dict().items())
     assert read_metadata(tmp_path / "f.safetensors")["training"] == read_metadata(tmp_path / "c.safetensors")["training"]
     with pytest.raises(SystemExit) as exit_info:  # argparse's one-line error
@@ -212,6 +214,35 @@ def test_bad_weights_files_are_input_errors(tmp_path, monkeypatch):
     save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"))
     with pytest.raises(InputError, match="not an rfdnet weights file"):
         load_weights(tmp_path / "foreign.safetensors")
+
+
+def test_weights_of_format_1_load_with_their_inference_settings(tmp_path):
+    """Format 1 kept the test-time settings inside the config's shape section; such a file loads to
+    the same network with those settings as its InferenceConfig, and format 2 stores them apart."""
+    import json
+
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    model = tiny_model()
+    save_weights(tmp_path / "v2.safetensors", model)
+    with safe_open(str(tmp_path / "v2.safetensors"), framework="pt") as f:
+        metadata = f.metadata()
+    assert metadata["format_version"] == "2" and "inference" not in json.loads(metadata["config"])
+    assert json.loads(metadata["inference"]) == config_to_dict(TINY.inference)
+    old = json.loads(metadata["config"])
+    old["shape"] |= {"mesh_resolution0": 32, "mesh_upsampling_steps": 0, "mesh_threshold": 0.6,
+                     "mesh_fit_iterations": 5, "feature_dropout": 0.0}
+    v1 = {**metadata, "format_version": "1", "config": json.dumps(old)}
+    del v1["inference"]
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp_path / "v1.safetensors"), metadata=v1)
+    loaded = load_weights(tmp_path / "v1.safetensors")
+    assert loaded.config.inference == dataclasses.replace(TINY.inference, mesh_threshold=0.6, mesh_fit_iterations=5)
+    assert loaded.config.shape == TINY.shape
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in loaded.state_dict().items())
+    save_file({"x": torch.zeros(1)}, str(tmp_path / "v9.safetensors"), metadata={**v1, "format_version": "9"})
+    with pytest.raises(InputError, match="weights format version 9"):
+        load_weights(tmp_path / "v9.safetensors")
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")

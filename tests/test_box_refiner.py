@@ -10,7 +10,7 @@ from rfdnet.config import RfDNetConfig
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.model.box_refiner import (HEADING_LIMIT, BoxRefiner, apply_refinement, box_frame, refinement_loss,
                                       refinement_targets)
-from rfdnet.model.transformer import rotation_z
+from rfdnet.model.group_align import rotation_z
 
 
 def _boxes(n: int, seed: int) -> torch.Tensor:

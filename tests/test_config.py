@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from rfdnet.config import RfDNetConfig, ShapeConfig, load_config
+from rfdnet.config import InferenceConfig, RfDNetConfig, ShapeConfig, config_from_dict, config_to_dict, load_config
 from rfdnet.errors import InputError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -48,9 +48,33 @@ def test_the_stage_configs_share_the_cpu_small_network():
     ("mesh_score_distance", float("nan"), "mesh_score_distance must be a finite number >= 0"),
     ("floor_snap_distance", -0.1, "floor_snap_distance must be a finite number >= 0"),
     ("floor_snap_distance", float("inf"), "floor_snap_distance must be a finite number >= 0"),
-    ("align_max_delta", -0.5, "align_max_delta must be >= 0"),
     ("mesh_threshold", 1.0, "mesh thresholds must lie in (0, 1)"),
 ])
-def test_test_time_shape_settings_are_checked(field, value, message):
+def test_inference_settings_are_checked(field, value, message):
     with pytest.raises(InputError, match=re.escape(message)):
-        ShapeConfig(**{field: value})
+        InferenceConfig(**{field: value})
+
+
+def test_align_max_delta_is_checked():
+    with pytest.raises(InputError, match=re.escape("align_max_delta must be >= 0")):
+        ShapeConfig(align_max_delta=-0.5)
+
+
+def test_configs_of_the_earlier_layout_load_with_their_test_time_keys_moved(tmp_path):
+    """Before InferenceConfig the test-time keys sat in `shape:` (YAML files, checkpoints, weights
+    format 1); they load into `inference`, and the removed feature_dropout loads only when off."""
+    old = config_to_dict(RfDNetConfig())
+    inference = old.pop("inference")
+    del inference["refine_boxes"]  # new with InferenceConfig
+    old["shape"] |= inference | {"mesh_threshold": 0.7, "mesh_fit_iterations": 12, "feature_dropout": 0.0}
+    config = config_from_dict(RfDNetConfig, old)
+    assert config.inference == InferenceConfig(mesh_threshold=0.7, mesh_fit_iterations=12)
+    assert config.shape == ShapeConfig()
+    (tmp_path / "old.yaml").write_text("shape:\n  mesh_class_thresholds: [0.6, 0.6, 0.6, 0.6, 0.6, 0.6, 0.6, 0.6]\n"
+                                       "  code_dim: 64\n")
+    loaded = load_config(tmp_path / "old.yaml")
+    assert loaded.inference.class_thresholds() == (0.6,) * 8 and loaded.shape.code_dim == 64
+    with pytest.raises(InputError, match="feature_dropout"):
+        config_from_dict(RfDNetConfig, {"shape": {"feature_dropout": 0.5}})
+    with pytest.raises(InputError, match="both shape: and inference:"):
+        config_from_dict(RfDNetConfig, {"shape": {"mesh_threshold": 0.6}, "inference": {"mesh_threshold": 0.7}})

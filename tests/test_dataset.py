@@ -10,7 +10,7 @@ from rfdnet.data.dataset import SceneDataset, add_height, augment_scene, collate
 from rfdnet.data.scene import Scene, save_scene, scene_path, write_meta, write_split
 from rfdnet.errors import InputError
 from rfdnet.geometry.boxes import points_in_box
-from rfdnet.model.box_coder import decode_heading, decode_size
+from rfdnet.geometry.box_coder import decode_heading, decode_size
 
 
 def box_scene(boxes, classes, points_per_object: int, floor_points: int, seed: int) -> Scene:

@@ -4,7 +4,7 @@ import pytest
 
 from rfdnet.cli import main
 from rfdnet.data.scene import load_scene
-from rfdnet.demo import run_demo, score_room
+from rfdnet.commands.demo import run_demo, score_room
 from rfdnet.errors import InputError
 from test_api import write_tiny_weights
 
@@ -38,7 +38,7 @@ def test_a_room_scored_against_itself_is_perfect():
     import trimesh
 
     from rfdnet.api import DetectedObject
-    from rfdnet.model.rfdnet import place_mesh
+    from rfdnet.geometry.transforms import place_mesh
 
     boxes = np.array([[0.0, 0.0, 0.4, 1.0, 0.8, 0.8, 0.3], [2.0, 1.0, 0.5, 0.5, 0.5, 1.0, -1.0]])
     classes = np.array([0, 1])
@@ -59,7 +59,7 @@ def test_the_room_ranks_boxes_by_detection_score_and_meshes_by_score():
     import trimesh
 
     from rfdnet.api import DetectedObject
-    from rfdnet.model.rfdnet import place_mesh
+    from rfdnet.geometry.transforms import place_mesh
 
     truth = np.array([[0.0, 0.0, 0.4, 1.0, 0.8, 0.8, 0.3]])
     stray = np.array([3.0, 2.0, 0.4, 1.0, 0.8, 0.8, 0.3])

@@ -11,8 +11,9 @@ from rfdnet.config import DetectorConfig, RfDNetConfig, config_to_dict, load_con
 from rfdnet.data.dataset import SceneDataset, collate
 from rfdnet.errors import InputError
 from rfdnet.eval.detection import evaluate_detections
-from rfdnet.model.box_coder import decode_heading, decode_size, encode_heading, encode_size
-from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
+from rfdnet.geometry.box_coder import decode_heading, decode_size, encode_heading, encode_size
+from rfdnet.model.detector import VoteNetDetector, decode_boxes
+from rfdnet.pipeline import detect
 from rfdnet.model.losses import detection_loss
 
 TINY = DetectorConfig(
@@ -148,24 +149,24 @@ def test_loss_of_a_scene_without_objects_is_finite(root):
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
-def test_postprocess_returns_valid_boxes(root):
+def test_detect_returns_valid_boxes(root):
     torch.manual_seed(0)
     model = VoteNetDetector(TINY, REFERENCE_MEAN_SIZES).eval()
     with torch.no_grad():
         out = model(batch_of(root, 1024)["points"])
     out["objectness_logits"][..., 1] += 5.0  # an untrained net: make every proposal count
     for per_class in (True, False):
-        results = postprocess(out, nms_iou=0.25, per_class=per_class)
+        results = detect(out, nms_iou=0.25, per_class=per_class)
         assert len(results) == 2
         for r in results:
-            m = len(r["boxes"])
-            assert m > 0 and r["boxes"].shape == (m, 7) and r["classes"].shape == (m,) == r["scores"].shape
-            assert np.isfinite(r["boxes"]).all()
-            assert np.all((r["boxes"][:, 6] >= -math.pi) & (r["boxes"][:, 6] < math.pi))
-            assert np.all((r["classes"] >= 0) & (r["classes"] < NUM_CLASSES))
-            assert np.all((r["scores"] > 0) & (r["scores"] <= 1)) and np.all(np.diff(r["scores"]) <= 0)
-    fewer = postprocess(out, score_threshold=0.5)
-    assert all(np.all(r["scores"] > 0.5) for r in fewer)
+            m = len(r.boxes)
+            assert m > 0 and r.boxes.shape == (m, 7) and r.classes.shape == (m,) == r.scores.shape
+            assert np.isfinite(r.boxes).all()
+            assert np.all((r.boxes[:, 6] >= -math.pi) & (r.boxes[:, 6] < math.pi))
+            assert np.all((r.classes >= 0) & (r.classes < NUM_CLASSES))
+            assert np.all((r.scores > 0) & (r.scores <= 1)) and np.all(np.diff(r.scores) <= 0)
+    fewer = detect(out, score_threshold=0.5)
+    assert all(np.all(r.scores > 0.5) for r in fewer)
 
 
 def test_detector_overfits_two_scenes(root, one_thread):
@@ -184,7 +185,7 @@ def test_detector_overfits_two_scenes(root, one_thread):
         schedule.step()
 
     with torch.no_grad():
-        predictions = postprocess(model.eval()(batch["points"]), nms_iou=0.25)
+        predictions = detect(model.eval()(batch["points"]), nms_iou=0.25)
     ground_truths = [{"boxes": np.asarray(boxes), "classes": np.asarray(classes)} for boxes, classes in SCENES.values()]
     result = evaluate_detections(predictions, ground_truths, iou_thresholds=(0.25, 0.5))
     assert result[0.5]["mAP"] > 0.9, result

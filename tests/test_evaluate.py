@@ -7,7 +7,8 @@ import pytest
 
 from rfdnet.cli import main
 from rfdnet.data.scene import load_shape_mesh
-from rfdnet.model.rfdnet import place_mesh
+from rfdnet.detections import Detections
+from rfdnet.geometry.transforms import place_mesh
 from test_api import write_dataset, write_tiny_weights
 
 SECTIONS = {
@@ -63,16 +64,17 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
 def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, capsys):
     """The assembly itself: detections equal to the ground truth, with its placed meshes."""
     data, weights, scenes = dataset
-    truths = iter([{
-        "boxes": s.boxes, "classes": s.box_classes.astype(np.int64), "scores": np.ones(s.num_objects),
-        "proposals": np.arange(s.num_objects),
-        "meshes": [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
-    } for s in scenes])
-    def predict(network, scene, index, steps, decoder_dtype):
+    truths = iter([Detections(
+        boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
+        detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
+        meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
+    ) for s in scenes])
+
+    def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
         return truth, truth
 
-    monkeypatch.setattr("rfdnet.evaluate.predict_scene", predict)
+    monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights) == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     _check_layout(metrics)
@@ -99,17 +101,17 @@ def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monke
     alive = []
     truths = iter(scenes)
 
-    def predict(network, scene, index, steps, decoder_dtype):
+    def predict(network, inference, scene, index, decoder_dtype):
         alive.append(sum(ref() is not None for ref in refs))
         s = next(truths)
         meshes = [place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)]
         refs.extend(weakref.ref(m) for m in meshes)
-        truth = {"boxes": s.boxes, "classes": s.box_classes.astype(np.int64), "scores": np.ones(s.num_objects),
-                 "proposals": np.arange(s.num_objects), "meshes": meshes}
+        truth = Detections(s.boxes, s.box_classes.astype(np.int64), np.ones(s.num_objects), np.ones(s.num_objects),
+                           np.arange(s.num_objects), meshes)
         return truth, truth
 
     refs = []
-    monkeypatch.setattr("rfdnet.evaluate.predict_scene", predict)
+    monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights) == 0
     assert alive == [0, 0] and len(refs) == 4
     metrics = json.loads((tmp_path / "metrics.json").read_text())

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
-from rfdnet.config import DetectorConfig, RfDNetConfig, ShapeConfig
+from rfdnet.config import DetectorConfig, InferenceConfig, RfDNetConfig, ShapeConfig
 from rfdnet.data.dataset import SceneDataset, collate
 from rfdnet.data.scene import Scene, load_shape_mesh, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.shape_sampling import surface_points
@@ -17,7 +17,9 @@ from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.geometry.transforms import canonical_to_scene
 from rfdnet.model.losses import detection_loss, shape_loss
-from rfdnet.model.rfdnet import RfDNet, place_mesh
+from rfdnet.geometry.transforms import place_mesh
+from rfdnet.model.rfdnet import RfDNet
+from rfdnet.pipeline import detect, object_points, reconstruct, refine_boxes, shape_codes
 
 DETECTOR = DetectorConfig(
     sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
@@ -26,8 +28,9 @@ DETECTOR = DetectorConfig(
 )
 SHAPE = ShapeConfig(num_proposals=16, group_radius=1.2, group_points=128, align_hidden=32, denoiser_hidden=32,
                     code_dim=64, encoder_hidden=64, latent_dim=8, latent_hidden=32, decoder_width=64,
-                    num_queries=256, mesh_resolution0=16, mesh_upsampling_steps=1)
-CONFIG = RfDNetConfig(detector=DETECTOR, shape=SHAPE)
+                    num_queries=256)
+INFERENCE = InferenceConfig(mesh_resolution0=16, mesh_upsampling_steps=1)
+CONFIG = RfDNetConfig(detector=DETECTOR, shape=SHAPE, inference=INFERENCE)
 
 
 def _write_room(root):
@@ -70,32 +73,6 @@ def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
     assert not frozen.detector.training and frozen.decoder.training
     shape_loss(frozen(batch["points"], batch), SHAPE.lambda_seg)[0].backward()
     assert all(p.grad is None for p in frozen.detector.parameters())
-
-
-def test_feature_dropout_hides_the_proposal_feature_from_the_encoder_in_training_only(tmp_path, one_thread):
-    _write_room(tmp_path)
-    batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
-    torch.manual_seed(0)
-    config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, feature_dropout=0.5))
-    model = RfDNet(config, REFERENCE_MEAN_SIZES)
-    seen = {}
-
-    def record(module, args):
-        seen[module.training] = args[1]
-
-    model.encoder.register_forward_pre_hook(record)
-    model.train()
-    model(batch["points"], batch)
-    zeroed = (seen[True] == 0).all(dim=1)
-    assert 0 < zeroed.sum() < len(zeroed)  # 16 proposals, each dropped with probability 0.5
-    # The rows kept are the detector's features, not zeroed.
-    assert (seen[True][~zeroed] != 0).any(dim=1).all()
-    model.eval()
-    with torch.no_grad():
-        model(batch["points"], batch)
-    assert not (seen[False] == 0).all(dim=1).any()
-    with pytest.raises(InputError, match="feature_dropout"):
-        dataclasses.replace(SHAPE, feature_dropout=1.0)
 
 
 def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
@@ -141,13 +118,13 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     assert end > max(0.55, start + 0.15), (start, end)
 
     model.eval()
-    result = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    result = reconstruct(model, first["points"], INFERENCE, per_class=False, score_threshold=0.3)[0]
     truth = [{"boxes": scene.boxes, "classes": scene.box_classes}]
     assert evaluate_detections([result], truth)[0.5]["mAP"] > 0.9
     ious = []
     for k in range(scene.num_objects):
-        found = np.flatnonzero(result["classes"] == scene.box_classes[k])
-        mesh = result["meshes"][found[0]]
+        found = np.flatnonzero(result.classes == scene.box_classes[k])
+        mesh = result.meshes[found[0]]
         assert mesh.is_watertight
         gt = place_mesh(load_shape_mesh(tmp_path, scene.shape_ids[k]), scene.boxes[k])
         ious.append(mesh_iou(mesh, gt, voxel_size=0.03))
@@ -157,28 +134,28 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
 
     # Per-class iso-levels, class by class: a lower one grows the table, a higher one shrinks the chair.
     def volume(res, class_id):
-        return res["meshes"][np.flatnonzero(res["classes"] == class_id)[0]].volume
+        return res.meshes[np.flatnonzero(res.classes == class_id)[0]].volume
 
     levels = [0.5] * len(REFERENCE_MEAN_SIZES)
     levels[0], levels[1] = 0.2, 0.8
-    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_class_thresholds=tuple(levels)))
-    shifted = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    shifted = reconstruct(model, first["points"], dataclasses.replace(INFERENCE, mesh_class_thresholds=tuple(levels)),
+                          per_class=False, score_threshold=0.3)[0]
     assert volume(shifted, 0) > 1.1 * volume(result, 0) and volume(shifted, 1) < 0.9 * volume(result, 1)
 
     # The mesh fit moves each box and its mesh together: the canonical meshes stay the ones above,
     # and the placed objects stay at least about as close to their ground truth.
     from rfdnet.geometry.transforms import scene_to_canonical
 
-    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_fit_iterations=15))
-    fitted = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
-    assert not np.array_equal(fitted["boxes"], result["boxes"])
-    assert np.abs(fitted["boxes"][:, :3] - result["boxes"][:, :3]).max() <= 0.2  # fit_box's max_shift
-    for mesh, box, before, box_before in zip(fitted["meshes"], fitted["boxes"], result["meshes"], result["boxes"]):
+    fitted = reconstruct(model, first["points"], dataclasses.replace(INFERENCE, mesh_fit_iterations=15),
+                         per_class=False, score_threshold=0.3)[0]
+    assert not np.array_equal(fitted.boxes, result.boxes)
+    assert np.abs(fitted.boxes[:, :3] - result.boxes[:, :3]).max() <= 0.2  # fit_box's max_shift
+    for mesh, box, before, box_before in zip(fitted.meshes, fitted.boxes, result.meshes, result.boxes):
         np.testing.assert_allclose(scene_to_canonical(mesh.vertices, box),
                                    scene_to_canonical(before.vertices, box_before), atol=1e-4)
     fitted_ious = []
     for k in range(scene.num_objects):
-        mesh = fitted["meshes"][np.flatnonzero(fitted["classes"] == scene.box_classes[k])[0]]
+        mesh = fitted.meshes[np.flatnonzero(fitted.classes == scene.box_classes[k])[0]]
         gt = place_mesh(load_shape_mesh(tmp_path, scene.shape_ids[k]), scene.boxes[k])
         fitted_ious.append(mesh_iou(mesh, gt, voxel_size=0.03))
     assert np.mean(fitted_ious) > np.mean(ious) - 0.03, (ious, fitted_ious)
@@ -186,45 +163,43 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     # Scores weighed by mesh agreement: the same objects and meshes, each score the detection's times
     # its mesh's agreement with the points the denoiser gives its proposal, the rows sorted by it.
     from rfdnet.mesh.agreement import mean_point_distance
-    from rfdnet.model.detector import decode_boxes
-    from rfdnet.model.rfdnet import object_points
 
-    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, mesh_score_distance=0.03))
-    weighed = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
-    assert np.all(np.diff(weighed["scores"]) <= 0)
-    rows = [int(np.flatnonzero(result["proposals"] == p)[0]) for p in weighed["proposals"]]
-    assert sorted(rows) == list(range(len(result["proposals"])))
+    weighed = reconstruct(model, first["points"], dataclasses.replace(INFERENCE, mesh_score_distance=0.03),
+                          per_class=False, score_threshold=0.3)[0]
+    assert np.all(np.diff(weighed.scores) <= 0)
+    rows = [int(np.flatnonzero(result.proposals == p)[0]) for p in weighed.proposals]
+    assert sorted(rows) == list(range(len(result.proposals)))
     with torch.no_grad():
         out = model.detector(first["points"])
-        unique = np.unique(weighed["proposals"])
-        _, encoded = model.encode_proposals(first["points"], decode_boxes(out), out["proposal_features"], unique)
+        unique = np.unique(weighed.proposals)
+        _, encoded = shape_codes(model, first["points"], out, 0, unique)
     clouds = object_points(first["points"], encoded)
     for row, k in enumerate(rows):
-        np.testing.assert_array_equal(weighed["meshes"][row].vertices, result["meshes"][k].vertices)
-        cloud = clouds[int(np.searchsorted(unique, weighed["proposals"][row]))]
-        distance = mean_point_distance(weighed["meshes"][row].vertices, cloud)
-        assert weighed["mesh_distances"][row] == pytest.approx(distance, rel=1e-5)
-        expected = result["scores"][k] * np.exp(-distance / 0.03)
-        assert weighed["scores"][row] == pytest.approx(expected, rel=1e-5)
-        assert weighed["detection_scores"][row] == result["scores"][k] == result["detection_scores"][k]
-        assert weighed["scores"][row] < result["scores"][k]
+        np.testing.assert_array_equal(weighed.meshes[row].vertices, result.meshes[k].vertices)
+        cloud = clouds[int(np.searchsorted(unique, weighed.proposals[row]))]
+        distance = mean_point_distance(weighed.meshes[row].vertices, cloud)
+        assert weighed.mesh_distances[row] == pytest.approx(distance, rel=1e-5)
+        expected = result.scores[k] * np.exp(-distance / 0.03)
+        assert weighed.scores[row] == pytest.approx(expected, rel=1e-5)
+        assert weighed.detection_scores[row] == result.scores[k] == result.detection_scores[k]
+        assert weighed.scores[row] < result.scores[k]
 
     # The floor snap: boxes ending near the room's floor end on it, their tops and canonical meshes kept.
     from rfdnet.geometry.floor import floor_height
 
-    model.config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, floor_snap_distance=0.1))
-    snapped = model.reconstruct(first["points"], per_class=False, score_threshold=0.3)[0]
+    snapped = reconstruct(model, first["points"], dataclasses.replace(INFERENCE, floor_snap_distance=0.1),
+                          per_class=False, score_threshold=0.3)[0]
     floor = floor_height(first["points"][0, :, :3].numpy())
     assert abs(floor) < 0.005
-    np.testing.assert_array_equal(snapped["proposals"], result["proposals"])
-    bottom = result["boxes"][:, 2] - result["boxes"][:, 5] / 2
+    np.testing.assert_array_equal(snapped.proposals, result.proposals)
+    bottom = result.boxes[:, 2] - result.boxes[:, 5] / 2
     near = np.abs(bottom - floor) <= 0.1
     assert near.any()
-    np.testing.assert_allclose(snapped["boxes"][near, 2] - snapped["boxes"][near, 5] / 2, floor, atol=1e-5)
-    np.testing.assert_allclose(snapped["boxes"][:, 2] + snapped["boxes"][:, 5] / 2,
-                               result["boxes"][:, 2] + result["boxes"][:, 5] / 2, atol=1e-5)
-    np.testing.assert_array_equal(snapped["boxes"][~near], result["boxes"][~near])
-    for mesh, box, before, box_before in zip(snapped["meshes"], snapped["boxes"], result["meshes"], result["boxes"]):
+    np.testing.assert_allclose(snapped.boxes[near, 2] - snapped.boxes[near, 5] / 2, floor, atol=1e-5)
+    np.testing.assert_allclose(snapped.boxes[:, 2] + snapped.boxes[:, 5] / 2,
+                               result.boxes[:, 2] + result.boxes[:, 5] / 2, atol=1e-5)
+    np.testing.assert_array_equal(snapped.boxes[~near], result.boxes[~near])
+    for mesh, box, before, box_before in zip(snapped.meshes, snapped.boxes, result.meshes, result.boxes):
         np.testing.assert_allclose(scene_to_canonical(mesh.vertices, box),
                                    scene_to_canonical(before.vertices, box_before), atol=1e-4)
 
@@ -251,7 +226,8 @@ def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one
     assert all(torch.equal(det[k], completion[f"detector.{k}"]) for k in det)
 
     # The refine stage on the completion run: the box refiner alone changes.
-    from rfdnet.weights import export_checkpoint, load_weights
+    from rfdnet.train.checkpoint import export_checkpoint
+    from rfdnet.weights import load_weights
 
     refining = dataclasses.replace(config, shape=dataclasses.replace(SHAPE, box_refinement=True, refiner_lr=1e-2),
                                    train=dataclasses.replace(config.train, epochs=2))
@@ -274,10 +250,9 @@ def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one
 
 def test_box_refinement_trains_and_places_the_meshes(tmp_path, one_thread):
     """With box refinement: its loss term and gradient in training; at test the refined boxes are the
-    ones reconstruct returns, refine_detections gives, and the meshes sit in."""
+    ones reconstruct returns, refine_boxes gives, and the meshes sit in."""
     from rfdnet.model.box_refiner import apply_refinement
     from rfdnet.geometry.transforms import scene_to_canonical
-    from rfdnet.model.detector import postprocess
 
     _write_room(tmp_path)
     batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
@@ -296,13 +271,13 @@ def test_box_refinement_trains_and_places_the_meshes(tmp_path, one_thread):
     with torch.no_grad():
         model.box_refiner.head[-1].bias.copy_(torch.tensor([0.2, 0.0, 0.0, 0.1, 0.0, 0.0, 0.0]))
         outputs = model.detector(batch["points"])
-    plain = postprocess(outputs, per_class=False)[0]
-    refined = model.refine_detections(batch["points"], outputs, postprocess(outputs, per_class=False))[0]
-    expected = apply_refinement(torch.from_numpy(plain["boxes"]), torch.tensor([0.2, 0, 0, 0.1, 0, 0, 0]).expand(
-        len(plain["boxes"]), 7)).numpy()
-    assert np.allclose(refined["boxes"], expected, atol=1e-5)
-    result = model.reconstruct(batch["points"], per_class=False)[0]
-    assert np.allclose(result["boxes"], refined["boxes"], atol=1e-5)
-    for mesh, box in zip(result["meshes"], result["boxes"]):
+    plain = detect(outputs, per_class=False)[0]
+    refined = refine_boxes(model, batch["points"], outputs, detect(outputs, per_class=False))[0]
+    expected = apply_refinement(torch.from_numpy(plain.boxes), torch.tensor([0.2, 0, 0, 0.1, 0, 0, 0]).expand(
+        len(plain.boxes), 7)).numpy()
+    assert np.allclose(refined.boxes, expected, atol=1e-5)
+    result = reconstruct(model, batch["points"], INFERENCE, per_class=False)[0]
+    assert np.allclose(result.boxes, refined.boxes, atol=1e-5)
+    for mesh, box in zip(result.meshes, result.boxes):
         if not mesh.is_empty:  # inside its refined box (the MISE cube is the unit box padded by 10%)
             assert np.abs(scene_to_canonical(mesh.vertices, box)).max() <= 0.55 + 1e-4

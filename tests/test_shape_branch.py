@@ -7,7 +7,7 @@ from rfdnet.model.shape import (
     CBNBlock, ConditionalBatchNorm, Denoiser, LatentEncoder, OccupancyDecoder, SkipPropagationEncoder,
     kl_standard_normal, masked_max,
 )
-from rfdnet.model.transformer import GroupAndAlign, objectness_dropout
+from rfdnet.model.group_align import GroupAndAlign, objectness_dropout
 
 
 def _object_scene(box: np.ndarray, seed: int = 0):

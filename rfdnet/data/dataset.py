@@ -13,10 +13,13 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
+from rfdnet.config import RfDNetConfig
 from rfdnet.data.scene import Scene, ShapeSamples, load_scene, load_shape, read_split, scene_path
 from rfdnet.errors import InputError
+from rfdnet.geometry.box_coder import encode_heading, encode_size
 from rfdnet.geometry.transforms import rotz, wrap_angle
-from rfdnet.model.box_coder import encode_heading, encode_size
+
+SAMPLING_SEED = 0  # the points a scan is subsampled to do not change from run to run
 
 
 def add_height(points: np.ndarray) -> np.ndarray:
@@ -35,6 +38,29 @@ def sample_indices(num_available: int, num_points: int, rng: np.random.Generator
         return rng.choice(num_available, num_points, replace=False)
     extra = rng.choice(num_available, num_points - num_available, replace=True)
     return rng.permutation(np.concatenate([np.arange(num_available), extra]))
+
+
+def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | None = None,
+                   seed: int = SAMPLING_SEED) -> torch.Tensor:
+    """A scan as the detector takes it: `max_points` (default the config's num_points) sampled
+    without replacement (every point, then repeats, when the scan has fewer), xyz + height.
+
+    points: (N, >=3) -> (1, max_points, 3 + F) float32.
+    """
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] < 3:
+        raise InputError(f"points must be an (N, 3) array (extra columns allowed), got shape {points.shape}")
+    if len(points) == 0:
+        raise InputError("points: the scan is empty")
+    xyz = points[:, :3].astype(np.float32)
+    if not np.isfinite(xyz).all():
+        raise InputError("points: NaN or infinite coordinates; remove them first")
+    count = config.data.num_points if max_points is None else max_points
+    if count < config.detector.sa_centers[0]:
+        raise InputError(f"max_points {count} is below the detector's {config.detector.sa_centers[0]} first centres")
+    xyz = xyz[sample_indices(len(xyz), count, np.random.default_rng(seed))]
+    features = add_height(xyz)[:, :3 + config.detector.num_input_features]
+    return torch.from_numpy(features)[None]
 
 
 def augment_scene(points: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, max_rotation: float,

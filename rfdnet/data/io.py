@@ -28,7 +28,7 @@ import numpy as np
 from numpy.lib.recfunctions import structured_to_unstructured
 
 from rfdnet.data.ply import read_ply_header
-from rfdnet.errors import InputError
+from rfdnet.errors import InputError, first_line
 from rfdnet.fileio import atomic_dir
 
 MIN_POINTS = 100
@@ -226,7 +226,7 @@ def _read_npy(path: Path) -> np.ndarray:
     try:
         array = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
-        raise InputError(f"{path}: not a readable .npy array ({_first_line(exc)})") from None
+        raise InputError(f"{path}: not a readable .npy array ({first_line(exc)})") from None
     return _numeric_table(array, path)
 
 
@@ -242,7 +242,7 @@ def _read_npz(path: Path) -> np.ndarray:
                 raise InputError(f"{path}: no 'points' array among {', '.join(keys) or 'no arrays'}")
             array = archive[key]
     except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-        raise InputError(f"{path}: not a readable .npz archive ({_first_line(exc)})") from None
+        raise InputError(f"{path}: not a readable .npz archive ({first_line(exc)})") from None
     return _numeric_table(array, path)
 
 
@@ -285,12 +285,7 @@ def _loadtxt(lines: list, delimiter: str | None, path: Path, what: str) -> np.nd
         return np.loadtxt(lines, dtype=np.float64, delimiter=delimiter, ndmin=2, comments=None)
     except ValueError as exc:
         # numpy's message names the row; drop its advice about `usecols`, which is about its API
-        raise InputError(f"{path}: cannot read the {what} as numbers: {_first_line(exc).split(';')[0]}") from None
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    return text.splitlines()[0] if text else type(exc).__name__
+        raise InputError(f"{path}: cannot read the {what} as numbers: {first_line(exc).split(';')[0]}") from None
 
 
 # --- PCD ------------------------------------------------------------------------------------------

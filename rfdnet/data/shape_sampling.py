@@ -8,8 +8,7 @@ import numpy as np
 import trimesh
 
 from rfdnet.data.scene import ShapeSamples
-
-QUERY_BOUND = 0.55  # queries live in the unit box padded by 0.1 (DESIGN.md)
+from rfdnet.geometry.transforms import QUERY_BOUND
 
 
 def sample_shape(

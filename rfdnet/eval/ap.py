@@ -13,6 +13,7 @@ import numpy as np
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 
 AP_MODES = ("voc07", "area")
+IOU_THRESHOLDS = (0.25, 0.5)  # the paper's tables: mAP at IoU 0.25 and 0.5
 
 # overlap(scene, prediction_indices (D,), ground_truth_indices (G,)) -> (D, G) overlaps in [0, 1]
 Overlap = Callable[[int, np.ndarray, np.ndarray], np.ndarray]

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import trimesh
 
 from rfdnet.eval.ap import evaluate_instances
+from rfdnet.eval.detection import scene_field
 from rfdnet.eval.voxelize import solid_voxels, voxel_set_iou
 
 COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of RfD-Net's completion evaluation
@@ -35,15 +36,17 @@ def _solid_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, solid: Callable
     return voxel_set_iou(solid(mesh_a), solid(mesh_b))
 
 
-def completion_overlaps(prediction: dict, ground_truth: dict, voxel_size: float = COMPLETION_VOXEL_SIZE
+def completion_overlaps(prediction: Any, ground_truth: Any, voxel_size: float = COMPLETION_VOXEL_SIZE
                         ) -> np.ndarray:
     """Mesh IoU of each prediction of one scene with each same-class ground-truth mesh.
 
-    prediction: {"meshes": [trimesh in the scene frame] (P,), "classes": (P,)}; ground_truth: the
-    same with (G,). -> (P, G) float64, 0 across classes (never compared). Each mesh is voxelised
+    prediction: {"meshes": [trimesh in the scene frame] (P,), "classes": (P,)}, or Detections;
+    ground_truth: the same with (G,), or a GroundTruth. -> (P, G) float64, 0 across classes (never compared). Each mesh is voxelised
     once, however many pairs it is in: the rows of one proposal's per-class detections share a mesh.
     """
-    pred_classes, gt_classes = np.asarray(prediction["classes"]), np.asarray(ground_truth["classes"])
+    pred_classes = np.asarray(scene_field(prediction, "classes"))
+    gt_classes = np.asarray(scene_field(ground_truth, "classes"))
+    pred_meshes, gt_meshes = scene_field(prediction, "meshes"), scene_field(ground_truth, "meshes")
     overlaps = np.zeros((len(pred_classes), len(gt_classes)))
     voxels: dict[int, np.ndarray] = {}
 
@@ -53,7 +56,7 @@ def completion_overlaps(prediction: dict, ground_truth: dict, voxel_size: float 
         return voxels[id(mesh)]
 
     for p, g in zip(*np.nonzero(pred_classes[:, None] == gt_classes[None, :])):
-        overlaps[p, g] = _solid_iou(prediction["meshes"][p], ground_truth["meshes"][g], solid)
+        overlaps[p, g] = _solid_iou(pred_meshes[p], gt_meshes[g], solid)
     return overlaps
 
 
@@ -73,21 +76,22 @@ def completion_ap(pred_classes: list[np.ndarray], pred_scores: list[np.ndarray],
 
 
 def evaluate_completion(
-    predictions: list[dict],
-    ground_truths: list[dict],
+    predictions: list[Any],
+    ground_truths: list[Any],
     iou_thresholds: tuple[float, ...] = (0.25, 0.5),
     ap_mode: str = "voc07",
     voxel_size: float = COMPLETION_VOXEL_SIZE,
 ) -> dict[float, dict]:
     """Semantic instance completion mAP: detections matched to ground truth by mesh IoU.
 
-    predictions: per scene {"meshes": [trimesh in the scene frame], "classes": (P,), "scores": (P,)};
-    ground_truths: per scene {"meshes": [...], "classes": (G,)}. Same matching and AP as detection
+    predictions: per scene {"meshes": [trimesh in the scene frame], "classes": (P,), "scores": (P,)}
+    or Detections; ground_truths: per scene {"meshes": [...], "classes": (G,)} or a GroundTruth. Same matching and AP as detection
     (rfdnet.eval.ap): each prediction takes its best same-class ground-truth mesh by IoU.
     -> {threshold: {"mAP", "AP", "AR"}}.
     """
     return completion_ap(
-        [p["classes"] for p in predictions], [p["scores"] for p in predictions], [g["classes"] for g in ground_truths],
+        [scene_field(p, "classes") for p in predictions], [scene_field(p, "scores") for p in predictions],
+        [scene_field(g, "classes") for g in ground_truths],
         [completion_overlaps(p, g, voxel_size) for p, g in zip(predictions, ground_truths)],
         iou_thresholds, ap_mode,
     )

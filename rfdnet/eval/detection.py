@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Mapping
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -11,15 +12,16 @@ from rfdnet.geometry.boxes import iou_3d
 
 
 def evaluate_detections(
-    predictions: Sequence[dict],
-    ground_truths: Sequence[dict],
+    predictions: Sequence[Any],
+    ground_truths: Sequence[Any],
     iou_thresholds: Sequence[float] = (0.25, 0.5),
     ap_mode: str = "voc07",
 ) -> dict[float, dict]:
     """Per-class AP and recall, and mAP, of detections over many scenes, VoteNet's matching rules.
 
-    predictions: one dict per scene, {"boxes": (P, 7), "classes": (P,), "scores": (P,)};
-    ground_truths: one dict per scene, {"boxes": (G, 7), "classes": (G,)}; ap_mode "voc07"
+    predictions: one per scene, a dict {"boxes": (P, 7), "classes": (P,), "scores": (P,)} or an
+    object with those attributes (rfdnet.detections.Detections); ground_truths: one per scene, the
+    same with {"boxes": (G, 7), "classes": (G,)} (or rfdnet.eval.matching.GroundTruth); ap_mode "voc07"
     (11-point, RfD-Net's tables) or "area" (VoteNet, mmdetection3d).
     -> {threshold: {"mAP": float, "AP": {class_name: float}, "AR": {class_name: float}}}, values in
     [0, 1]; classes without ground truth in any scene are left out. Bad input raises ValueError.
@@ -38,17 +40,23 @@ def evaluate_detections(
     )
 
 
-def _scene_arrays(scene: dict, keys: tuple[str, ...], where: str) -> dict[str, np.ndarray]:
-    """The arrays of one scene's dict, shapes checked: boxes (N, 7), the others (N,)."""
-    missing = [k for k in keys if k not in scene]
+def scene_field(scene: Any, key: str) -> Any:
+    """Field `key` of one scene's predictions or ground truth: a dict's item or an object's attribute."""
+    return scene[key] if isinstance(scene, Mapping) else getattr(scene, key)
+
+
+def _scene_arrays(scene: Any, keys: tuple[str, ...], where: str) -> dict[str, np.ndarray]:
+    """The arrays of one scene's dict or object, shapes checked: boxes (N, 7), the others (N,)."""
+    has = (lambda k: k in scene) if isinstance(scene, Mapping) else (lambda k: hasattr(scene, k))
+    missing = [k for k in keys if not has(k)]
     if missing:
         raise ValueError(f"{where}: missing {', '.join(repr(k) for k in missing)}")
-    boxes = np.asarray(scene["boxes"], dtype=np.float64)
+    boxes = np.asarray(scene_field(scene, "boxes"), dtype=np.float64)
     if boxes.ndim != 2 or boxes.shape[1] != 7:
         raise ValueError(f"{where}: boxes must have shape (N, 7), got {boxes.shape}")
     arrays = {"boxes": boxes}
     for key in keys[1:]:
-        values = np.asarray(scene[key])
+        values = np.asarray(scene_field(scene, key))
         if values.shape != (len(boxes),):
             raise ValueError(f"{where}: {key} must have shape ({len(boxes)},), got {values.shape}")
         if key == "classes" and not (np.issubdtype(values.dtype, np.integer) or len(values) == 0):

@@ -10,15 +10,24 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from rfdnet.classes import CLASS_NAMES
+from rfdnet.data.scene import load_shape, load_shape_mesh
 from rfdnet.data.shape_sampling import surface_points
-from rfdnet.eval.voxelize import solid_voxels, voxel_set_iou
+from rfdnet.eval.voxelize import solid_occupancy, solid_voxels, voxel_set_iou
 
 VOXEL_RESOLUTIONS = (16, 32, 64)
 FSCORE_THRESHOLDS = (0.01, 0.02)  # fractions of the box diagonal
+SURFACE_SAMPLES = 30_000  # per mesh, for Chamfer and F-score of reconstruction_row
+RECONSTRUCTION_KEYS = ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore", "fscore@0.01", "fscore@0.02",
+                       "occupancy_iou")
+PER_CLASS_KEYS = ("iou_32", "chamfer_l1", "fscore")
+FSCORE_RULE = "fscore = F-score at 1% of the GT box diagonal (fscore@0.02: at 2%)"
 
 
 def voxel_iou(pred: trimesh.Trimesh, gt: trimesh.Trimesh, resolution: int) -> float:
@@ -73,3 +82,34 @@ def reconstruction_metrics(
     for t, f in fscores.items():
         metrics[f"fscore@{t:g}"] = f
     return metrics
+
+
+def reconstruction_row(data_root: str | os.PathLike, canonical: trimesh.Trimesh, gt_box: np.ndarray, shape_id: str,
+                       rng: np.random.Generator) -> dict[str, float]:
+    """Table-3 metrics of one matched object: its mesh in its box's canonical frame against the GT
+    shape `shape_id` of `data_root` (GT box (7,) for the diagonal) -> RECONSTRUCTION_KEYS."""
+    gt_mesh = load_shape_mesh(data_root, shape_id)
+    # Both surfaces sampled densely from their meshes: the 4096 stored surface points are too
+    # sparse for a 1%-of-diagonal F-score (a perfect mesh scored 0.80 against them).
+    gt_surface = surface_points(gt_mesh, SURFACE_SAMPLES, rng)
+    metrics = reconstruction_metrics(canonical, gt_mesh, gt_box[3:6], gt_surface, rng, SURFACE_SAMPLES)
+    metrics["fscore"] = metrics["fscore@0.01"]
+    samples = load_shape(data_root, shape_id)
+    metrics["occupancy_iou"] = occupancy_iou(solid_occupancy(canonical, samples.points), samples.occupancies)
+    return metrics
+
+
+def reconstruction_summary(rows: list[tuple[int, dict[str, float]]]) -> tuple[dict, dict]:
+    """Table-3 metrics averaged over the matched GT objects' rows (class id, reconstruction_row).
+
+    -> (metrics, per class {name: {"objects", "iou_32", "chamfer_l1", "fscore"}} over the classes
+    with matched objects); metrics null when none matched.
+    """
+    if not rows:
+        return {key: None for key in RECONSTRUCTION_KEYS}, {}
+    per_class = {}
+    for class_id in sorted({c for c, _ in rows}):
+        of_class = [m for c, m in rows if c == class_id]
+        per_class[CLASS_NAMES[class_id]] = {"objects": len(of_class), **{
+            key: float(np.mean([m[key] for m in of_class])) for key in PER_CLASS_KEYS}}
+    return {key: float(np.mean([m[key] for _, m in rows])) for key in RECONSTRUCTION_KEYS}, per_class

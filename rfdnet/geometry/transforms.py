@@ -1,8 +1,12 @@
-"""Rotations about +Z and the box <-> canonical-frame transforms of DESIGN.md (contract)."""
+"""Rotations about +Z and the box <-> canonical-frame transforms of DESIGN.md (contract), for
+points and for meshes."""
 
 from __future__ import annotations
 
 import numpy as np
+import trimesh
+
+QUERY_BOUND = 0.55  # occupancy queries live in the unit box padded by 0.1, [-0.55, 0.55]^3 (DESIGN.md)
 
 
 def wrap_angle(theta: np.ndarray | float) -> np.ndarray | float:
@@ -34,3 +38,17 @@ def scene_to_canonical(points: np.ndarray, box: np.ndarray) -> np.ndarray:
     box = np.asarray(box, dtype=np.float64)
     local = (np.asarray(points, dtype=np.float64) - box[:3]) @ rotz(box[6])
     return local / box[3:6]
+
+
+def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
+    """A canonical-frame mesh in the scene, placed by `box` (7,) as canonical_to_scene places points."""
+    if mesh.is_empty:
+        return mesh
+    return trimesh.Trimesh(canonical_to_scene(mesh.vertices, box), mesh.faces, process=False)
+
+
+def canonical_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
+    """Undo place_mesh: a scene-frame mesh in the canonical frame of `box` (7,)."""
+    if mesh.is_empty:
+        return mesh
+    return trimesh.Trimesh(scene_to_canonical(mesh.vertices, box), mesh.faces, process=False)

@@ -18,10 +18,15 @@ import torch.nn.functional as F
 import trimesh
 from skimage.measure import marching_cubes
 
-from rfdnet.data.shape_sampling import QUERY_BOUND
+from rfdnet.geometry.transforms import QUERY_BOUND
 
 # fn(points (Q, 3) canonical, object_index (Q,) int64) -> (Q,) occupancy logits
 OccupancyFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+
+
+def logit(probability: float) -> float:
+    """The occupancy logit of a probability in (0, 1): where the decoder's field crosses it."""
+    return math.log(probability / (1 - probability))
 
 
 def _grid_coords(index: torch.Tensor, resolution: int) -> torch.Tensor:
@@ -100,7 +105,7 @@ def mise_grid(
     -> (logits (num_objects, R+1, R+1, R+1) with R = resolution0 * 2**upsampling_steps, number of
     queries evaluated).
     """
-    level = math.log(threshold / (1 - threshold))
+    level = logit(threshold)
     values, queries = dense_grid(fn, num_objects, resolution0, chunk)
     resolution = resolution0
     for _ in range(upsampling_steps):
@@ -158,7 +163,7 @@ def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> t
     grid gives an empty mesh.
     """
     values = np.asarray(values, dtype=np.float32)
-    level = math.log(threshold / (1 - threshold))
+    level = logit(threshold)
     resolution = values.shape[0] - 1
     padded = np.pad(values, 1, constant_values=level - 1e3)
     if not (padded.max() > level > padded.min()):

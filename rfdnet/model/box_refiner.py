@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from rfdnet.model.shape import masked_max
-from rfdnet.model.transformer import rotation_z
+from rfdnet.model.group_align import rotation_z
 
 HEADING_LIMIT = math.pi / 8  # radians; the largest heading correction, and the largest supervised
 SMOOTH_L1_BETA = 0.05  # the residuals are fractions of the box size: quadratic below 5%

@@ -16,9 +16,8 @@ from torch import Tensor, nn
 
 from rfdnet.classes import NUM_CLASSES
 from rfdnet.config import DetectorConfig
-from rfdnet.geometry.nms import nms_3d, per_class_proposals_with_sources
+from rfdnet.geometry.box_coder import decode_heading, decode_size
 from rfdnet.model.backbone import PointNet2Backbone, SetAbstraction, shared_mlp
-from rfdnet.model.box_coder import decode_heading, decode_size
 
 MIN_BOX_SIZE = 0.01  # metres, the smallest box length decode_boxes returns
 
@@ -127,40 +126,3 @@ def decode_boxes(outputs: dict[str, Tensor]) -> Tensor:
     # A residual can outgrow its mean size early in training; keep boxes real (1 cm at least).
     sizes = decode_size(size_classes, size_residual, outputs["mean_sizes"]).clamp(min=MIN_BOX_SIZE)
     return torch.cat([outputs["center"], sizes, heading.unsqueeze(-1)], dim=-1)
-
-
-@torch.no_grad()
-def postprocess(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = True,
-                score_threshold: float = 0.0) -> list[dict[str, np.ndarray]]:
-    """Boxes after 3D NMS, per scene: {"boxes" (M, 7), "classes" (M,) int, "scores" (M,),
-    "proposals" (M,) int, the proposal each box came from}.
-
-    per_class: VoteNet's evaluation setting (see rfdnet.geometry.nms.per_class_proposals): every
-    surviving proposal is a candidate of every class, scored objectness x class probability;
-    otherwise one class per proposal (the argmax), scored objectness x its probability, NMS across
-    classes (what a user of the predictions wants: one object, one class).
-    """
-    boxes = decode_boxes(outputs).cpu().numpy()
-    objectness = F.softmax(outputs["objectness_logits"], dim=-1)[..., 1].cpu().numpy()
-    class_probs = F.softmax(outputs["sem_cls_scores"], dim=-1).cpu().numpy()
-    results = []
-    for b in range(len(boxes)):
-        if per_class:
-            kept_boxes, classes, scores, sources = per_class_proposals_with_sources(
-                boxes[b], objectness[b], class_probs[b], nms_iou
-            )
-        else:
-            sources = nms_3d(boxes[b], objectness[b], nms_iou)
-            classes = class_probs[b][sources].argmax(-1)
-            scores = objectness[b][sources] * class_probs[b][sources, classes]
-            order = np.argsort(-scores, kind="stable")
-            sources, classes, scores = sources[order], classes[order], scores[order]
-            kept_boxes = boxes[b][sources]
-        chosen = np.asarray(scores) > score_threshold
-        results.append({
-            "boxes": np.asarray(kept_boxes, dtype=np.float32)[chosen],
-            "classes": np.asarray(classes, dtype=np.int64)[chosen],
-            "scores": np.asarray(scores, dtype=np.float32)[chosen],
-            "proposals": np.asarray(sources, dtype=np.int64)[chosen],
-        })
-    return results

@@ -1,13 +1,11 @@
 """RfD-Net: the detector, the spatial transformer and the shape generator as one network.
 
 Training (paper §3-4): the detector proposes boxes; objectness dropout keeps the top N_d; group &
-align moves their points into each box's unit frame; skip propagation encodes them with the
-proposal features into shape codes; the probabilistic decoder predicts occupancy of the assigned
-ground-truth shape's queries. Test: 3D NMS replaces the dropout, z = 0, and MISE + marching cubes
-turn each code into a mesh, placed in the scene by its predicted box. Optionally (not in the paper,
-ShapeConfig.box_refinement) a box refiner corrects each box from its cluster's points first, and
-(ShapeConfig.mesh_fit_iterations) each mesh is fitted to those points afterwards, moving its box,
-and (ShapeConfig.mesh_score_distance) each score weighed by how near the mesh lies to them.
+align moves their points into each box's unit frame (Eq. 1-2); skip propagation encodes them with
+the proposal features into shape codes (Eq. 3); the probabilistic decoder predicts occupancy of the
+assigned ground-truth shape's queries (Eq. 4). Optionally (not in the paper,
+ShapeConfig.box_refinement) a box refiner regresses a residual of each box from its cluster's
+points. Test time (3D NMS in place of the dropout, z = 0, MISE, placement) is rfdnet.pipeline.
 """
 
 from __future__ import annotations
@@ -17,20 +15,14 @@ from typing import Callable
 import numpy as np
 import torch
 import torch.nn.functional as F
-import trimesh
 from torch import Tensor, nn
 
 from rfdnet.config import RfDNetConfig
-from rfdnet.geometry.floor import floor_height, snap_to_floor
-from rfdnet.geometry.transforms import canonical_to_scene
-from rfdnet.mesh.agreement import agreement, mean_point_distance
-from rfdnet.mesh.fit import fit_box
-from rfdnet.mesh.mise import extract_meshes
-from rfdnet.model.box_refiner import BoxRefiner, apply_refinement, box_frame, refinement_targets
-from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
+from rfdnet.model.box_refiner import BoxRefiner, box_frame, refinement_targets
+from rfdnet.model.detector import VoteNetDetector, decode_boxes
 from rfdnet.model.losses import objectness_targets
 from rfdnet.model.shape import Denoiser, LatentEncoder, OccupancyDecoder, SkipPropagationEncoder
-from rfdnet.model.transformer import GroupAndAlign, cluster_points, objectness_dropout
+from rfdnet.model.group_align import GroupAndAlign, cluster_points, objectness_dropout
 
 
 def _take(x: Tensor, index: Tensor) -> Tensor:
@@ -39,7 +31,7 @@ def _take(x: Tensor, index: Tensor) -> Tensor:
 
 
 class RfDNet(nn.Module):
-    """points (B, N, 3 + F) -> proposals, and shapes for some of them (see forward / reconstruct)."""
+    """points (B, N, 3 + F) -> proposals, and shapes for some of them (forward; test time: rfdnet.pipeline)."""
 
     def __init__(self, config: RfDNetConfig, mean_sizes: np.ndarray):
         super().__init__()
@@ -86,14 +78,6 @@ class RfDNet(nn.Module):
 
     def shape_parameters(self) -> list[nn.Parameter]:
         return [p for m in self._shape_modules() for p in m.parameters()]
-
-    def _dropped_features(self, features: Tensor) -> Tensor:
-        """The proposal features the encoder sees in training: zeroed for a ShapeConfig.feature_dropout
-        share of the proposals. features: (B, P, D_p) -> (B, P, D_p)."""
-        rate = self.config.shape.feature_dropout
-        if not self.training or rate == 0.0:
-            return features
-        return features * (torch.rand(features.shape[:2], device=features.device) >= rate).unsqueeze(-1)
 
     def encode(self, points: Tensor, boxes: Tensor, proposal_features: Tensor) -> dict[str, Tensor]:
         """Group & align + skip propagation for chosen boxes.
@@ -149,8 +133,7 @@ class RfDNet(nn.Module):
         # Box parameters reach the shape branch as a fixed frame; (ΔR, Δc) learns the correction.
         boxes = _take(decode_boxes(out), keep).detach()
         features = _take(out["proposal_features"].transpose(1, 2), keep)
-        # The refiner below reads the proposal features whole; only the encoder sees them dropped.
-        enc = self.encode(points[..., :3], boxes, self._dropped_features(features))
+        enc = self.encode(points[..., :3], boxes, features)
 
         label, _, assignment = objectness_targets(_take(out["aggregated_xyz"], keep), targets["center_label"],
                                                   targets["box_label_mask"].float(), self.config.detector)
@@ -182,120 +165,6 @@ class RfDNet(nn.Module):
                        refinement_heading_valid=heading_valid)
         return out
 
-    @torch.no_grad()
-    def reconstruct(self, points: Tensor, per_class: bool = False, score_threshold: float = 0.0,
-                    upsampling_steps: int | None = None, detector_outputs: dict[str, Tensor] | None = None,
-                    decoder_dtype: torch.dtype = torch.float32) -> list[dict]:
-        """Test-time RfD-Net: 3D NMS, shape codes with z = 0, MISE meshes placed by the boxes.
-
-        points: (B, N, 3 + F). Per scene: {"boxes" (M, 7), "classes" (M,), "scores" (M,),
-        "detection_scores" (M,), "proposals" (M,), "meshes": [trimesh.Trimesh in the scene frame]
-        (M,), "mesh_distances" (M,) metres}; rows that share a proposal (per_class) share its mesh.
-        A mesh distance is the mean distance from the cluster points the denoiser calls the object's
-        to its placed mesh (rfdnet.mesh.agreement.mean_point_distance). upsampling_steps: MISE
-        refinements of the 32^3 grid (default from the config: 2 -> 128^3). detector_outputs: the
-        detector's outputs on `points` when the caller already has them. decoder_dtype: what the
-        decoder's blocks compute in (`rfdnet.model.precision`). A mesh is the iso-surface at the
-        threshold of its proposal's most likely class (ShapeConfig.class_thresholds). With box
-        refinement, "boxes" are the refined boxes, which place the meshes; with
-        ShapeConfig.mesh_fit_iterations > 0, the boxes fit_boxes moved them to, with their meshes;
-        with ShapeConfig.floor_snap_distance > 0, those that end near the scan's floor end on it
-        (rfdnet.geometry.floor). "detection_scores" are postprocess's, to which score_threshold
-        applies; "scores" are the same, or with ShapeConfig.mesh_score_distance > 0 each times
-        exp(-mesh distance / mesh_score_distance) (rfdnet.mesh.agreement), the rows sorted again by
-        them.
-        """
-        sc = self.config.shape
-        steps = sc.mesh_upsampling_steps if upsampling_steps is None else upsampling_steps
-        out = self.detector(points) if detector_outputs is None else detector_outputs
-        detections = postprocess(out, nms_iou=self.config.detector.nms_iou, per_class=per_class,
-                                 score_threshold=score_threshold)
-        all_boxes = decode_boxes(out)
-        for b, det in enumerate(detections):
-            unique, inverse = np.unique(det["proposals"], return_inverse=True)
-            det["detection_scores"] = det["scores"].copy()
-            det["meshes"], det["mesh_distances"] = [], np.zeros(0, dtype=np.float32)
-            if len(unique) == 0:
-                continue
-            chosen, encoded = self.encode_proposals(points[b:b + 1], all_boxes[b:b + 1],
-                                                    out["proposal_features"][b:b + 1], unique)
-            boxes, field = chosen[0].cpu().numpy(), self.decoder_field(encoded["code"][0], decoder_dtype)
-            # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
-            levels = self.mesh_levels(out["sem_cls_scores"][b], unique)
-            meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), sc.mesh_resolution0, steps)
-            clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
-            if sc.mesh_fit_iterations > 0:
-                boxes = self.fit_boxes(clouds, meshes, boxes)
-            if sc.floor_snap_distance > 0:
-                boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), sc.floor_snap_distance)
-            placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
-            distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
-            det["meshes"] = [placed[i] for i in inverse]
-            det["boxes"] = boxes[inverse].astype(np.float32)
-            det["mesh_distances"] = distances[inverse]
-            if sc.mesh_score_distance > 0:
-                weights = agreement(det["mesh_distances"], sc.mesh_score_distance)
-                det["scores"] = (det["scores"] * weights).astype(np.float32)
-                order = np.argsort(-det["scores"], kind="stable")
-                detections[b] = {key: [value[i] for i in order] if key == "meshes" else value[order]
-                                 for key, value in det.items()}
-        return detections
-
-    @torch.no_grad()
-    def refine_detections(self, points: Tensor, outputs: dict[str, Tensor], detections: list[dict]) -> list[dict]:
-        """postprocess's detections with their boxes refined (in place; unchanged without a refiner).
-
-        points: (B, N, 3 + F); outputs: the detector's on them; detections: postprocess(outputs).
-        """
-        if self.box_refiner is None:
-            return detections
-        all_boxes = decode_boxes(outputs)
-        for b, det in enumerate(detections):
-            unique, inverse = np.unique(det["proposals"], return_inverse=True)
-            if len(unique) == 0:
-                continue
-            boxes, _ = self.encode_proposals(points[b:b + 1], all_boxes[b:b + 1],
-                                             outputs["proposal_features"][b:b + 1], unique)
-            det["boxes"] = boxes[0].cpu().numpy()[inverse].astype(np.float32)
-        return detections
-
-    def encode_proposals(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray
-                         ) -> tuple[Tensor, dict[str, Tensor]]:
-        """Some proposals of one scene through group & align and skip propagation (test time).
-
-        points: (1, N, 3 + F); boxes: (1, K, 7) decoded; proposal_features: (1, D_p, K); proposals:
-        (P,) indices into K -> (their boxes (1, P, 7), refined with box refinement; encode()'s dict).
-        """
-        index = torch.as_tensor(proposals, device=points.device)[None]
-        chosen = _take(boxes, index)
-        features = _take(proposal_features.transpose(1, 2), index)
-        encoded = self.encode(points[..., :3], chosen, features)
-        if self.box_refiner is not None:
-            chosen = apply_refinement(chosen, self.refinement(points[..., :3], chosen, features, encoded))
-        return chosen, encoded
-
-    def mesh_levels(self, sem_cls_scores: Tensor, proposals: np.ndarray) -> Tensor:
-        """The iso-level of each proposal's mesh as a logit: the threshold of its most likely class.
-
-        sem_cls_scores: (K, NC) of one scene; proposals: (P,) indices into K -> (P,) float32, CPU.
-        """
-        top_class = sem_cls_scores[torch.as_tensor(proposals, device=sem_cls_scores.device)].argmax(-1).cpu()
-        thresholds = torch.tensor(self.config.shape.class_thresholds(), dtype=torch.float32)[top_class]
-        return torch.log(thresholds / (1 - thresholds))
-
-    @torch.no_grad()
-    def occupancy_fields(self, points: Tensor, boxes: Tensor, proposal_features: Tensor, proposals: np.ndarray,
-                         decoder_dtype: torch.dtype = torch.float32
-                         ) -> tuple[np.ndarray, Callable[[Tensor, Tensor], Tensor]]:
-        """The test-time (z = 0) occupancy fields of some proposals of one scene.
-
-        points: (1, N, 3 + F); boxes: (1, K, 7) decoded; proposal_features: (1, D_p, K); proposals:
-        (P,) indices into K. -> (their boxes (P, 7) numpy, refined with box refinement, fn(points
-        (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU), fn as MISE takes it.
-        """
-        chosen, encoded = self.encode_proposals(points, boxes, proposal_features, proposals)
-        return chosen[0].cpu().numpy(), self.decoder_field(encoded["code"][0], decoder_dtype)
-
     def decoder_field(self, code: Tensor, decoder_dtype: torch.dtype = torch.float32
                       ) -> Callable[[Tensor, Tensor], Tensor]:
         """code: (P, D_s) -> fn(points (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU, z = 0."""
@@ -305,28 +174,3 @@ class RfDNet(nn.Module):
             return self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu()
 
         return field
-
-    def fit_boxes(self, clouds: list[np.ndarray], meshes: list[trimesh.Trimesh], boxes: np.ndarray) -> np.ndarray:
-        """Each box moved so that its canonical mesh meets the cluster points the denoiser calls the
-        object's (rfdnet.mesh.fit.fit_box). clouds: object_points' P arrays of one scene; meshes: their
-        P canonical meshes; boxes: (P, 7) -> (P, 7)."""
-        iterations = self.config.shape.mesh_fit_iterations
-        return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud, iterations)
-                         for mesh, box, cloud in zip(meshes, boxes, clouds)])
-
-
-def object_points(points: Tensor, encoded: dict[str, Tensor]) -> list[np.ndarray]:
-    """Each proposal's cluster points that the denoiser calls foreground, in the scene frame.
-
-    points: (1, N, 3 + F) of one scene; encoded: encode()'s for its P proposals -> P arrays (M_i, 3).
-    """
-    cluster = cluster_points(points[..., :3], encoded["cluster_index"])[0].cpu().numpy()
-    foreground = (encoded["seg_logits"][0].argmax(-1) == 1).cpu().numpy()
-    return [cloud[mask] for cloud, mask in zip(cluster, foreground)]
-
-
-def place_mesh(mesh: trimesh.Trimesh, box: np.ndarray) -> trimesh.Trimesh:
-    """A canonical-frame mesh in the scene: scale -> rotate(heading) -> translate(centre)."""
-    if mesh.is_empty:
-        return mesh
-    return trimesh.Trimesh(canonical_to_scene(mesh.vertices, box), mesh.faces, process=False)

@@ -4,25 +4,29 @@ A checkpoint is a dict of tensors and plain Python values (so `torch.load(weight
 it): `model`, `optimizer`, `scheduler` state dicts, `epoch` (epochs completed), `global_step`,
 `best_map` (best val mAP@0.5 so far, or None), `stage`, `config` (the config as a dict),
 `mean_sizes` (NC, 3) and `rng` (python, numpy, torch, DataLoader generator and, on CUDA, the
-training GPU's generator states).
+training GPU's generator states). export_checkpoint turns one into a weights file (rfdnet.weights).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import random
 import struct
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
 from torch import nn
 
-from rfdnet.errors import InputError
+from rfdnet.config import InferenceConfig, RfDNetConfig, config_from_dict
+from rfdnet.errors import InputError, first_line
 from rfdnet.fileio import atomic_path
+from rfdnet.model.rfdnet import RfDNet
+from rfdnet.weights import STAGES, read_config, read_metadata, save_weights, write_inference
 
 FORMAT_VERSION = 1
 
@@ -137,3 +141,71 @@ def restore_training_state(
     optimizer.load_state_dict(checkpoint["optimizer"])
     scheduler.load_state_dict(checkpoint["scheduler"])
     restore_rng_state(checkpoint["rng"], loader_generator, device)
+
+
+def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.PathLike,
+                      mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None,
+                      mesh_fit_iterations: int | None = None, mesh_score_distance: float | None = None,
+                      floor_snap_distance: float | None = None) -> list[str]:
+    """Turn a training checkpoint (`last.pt` / `best.pt` of `rfdnet train`) into a weights file.
+
+    A detection checkpoint holds the detector alone: it goes into RfDNet.detector and the shape
+    branch keeps its (seeded) initialisation, recorded as stages ["detection"]. The other arguments
+    set the weights' InferenceConfig, None keeping the checkpoint config's: mesh_threshold,
+    class_thresholds, the occupancy iso-level of the meshes, one for all classes or one per class,
+    in (0, 1), when chosen on validation data (mesh_threshold alone clears per-class levels);
+    mesh_fit_iterations, mesh_score_distance, floor_snap_distance as InferenceConfig's. A weights
+    file (.safetensors) in place of the checkpoint is written again with these settings changed,
+    its tensors, stages and training record as they were. -> the stages.
+    """
+    settings = {"mesh_fit_iterations": mesh_fit_iterations, "mesh_score_distance": mesh_score_distance,
+                "floor_snap_distance": floor_snap_distance}
+    if Path(checkpoint_path).suffix == ".safetensors":
+        inference = with_settings(read_config(checkpoint_path).inference, mesh_threshold, class_thresholds, settings)
+        write_inference(checkpoint_path, out_path, inference)
+        return list(read_metadata(checkpoint_path)["stages"])
+    checkpoint = load_checkpoint(checkpoint_path)
+    try:
+        config = config_from_dict(RfDNetConfig, checkpoint["config"])
+        stage = checkpoint["stage"]
+        mean_sizes = np.asarray(checkpoint["mean_sizes"], dtype=np.float32)
+        state = checkpoint["model"]
+    except KeyError as exc:
+        raise InputError(f"{checkpoint_path}: checkpoint lacks {exc}") from None
+    if stage not in STAGES:
+        raise InputError(f"{checkpoint_path}: unknown stage {stage!r}")
+    config.inference = with_settings(config.inference, mesh_threshold, class_thresholds, settings)
+    torch.manual_seed(config.train.seed)
+    model = RfDNet(config, mean_sizes)
+    try:
+        (model.detector if stage == "detection" else model).load_state_dict(state)
+    except RuntimeError as exc:
+        raise InputError(f"{checkpoint_path}: weights do not fit its config ({first_line(exc)})") from None
+    stages = checkpoint_stages(checkpoint)
+    training = {"epoch": checkpoint.get("epoch"), "best_map": checkpoint.get("best_map"),
+                "checkpoint": Path(checkpoint_path).name}
+    save_weights(out_path, model, stages, training)
+    return stages
+
+
+def with_settings(inference: InferenceConfig, mesh_threshold: float | None, class_thresholds: Sequence[float] | None,
+                  settings: dict[str, float | int | None]) -> InferenceConfig:
+    """export_checkpoint's mesh settings applied to an InferenceConfig; replace() validates them.
+    settings: other InferenceConfig fields by name, None for those kept."""
+    if mesh_threshold is not None or class_thresholds is not None:
+        # A level for all classes alone replaces any per-class levels.
+        inference = dataclasses.replace(
+            inference, mesh_threshold=inference.mesh_threshold if mesh_threshold is None else mesh_threshold,
+            mesh_class_thresholds=() if class_thresholds is None else tuple(class_thresholds))
+    return dataclasses.replace(inference, **{name: value for name, value in settings.items() if value is not None})
+
+
+def checkpoint_stages(checkpoint: dict) -> list[str]:
+    """The training stages whose weights a checkpoint holds. A shape stage starts from the previous
+    stage's weights, so it holds them too; a shape run started with --init alone records its own
+    list, its start's stages and then its own (its start may have been any stage, a refine run's too)."""
+    if "stages" in checkpoint:
+        return list(checkpoint["stages"])
+    stage = checkpoint.get("stage")
+    return {"detection": ["detection"], "completion": ["detection", "completion"], "joint": ["detection", "joint"],
+            "refine": ["detection", "completion", "refine"]}.get(stage, [stage])

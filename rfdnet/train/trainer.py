@@ -29,22 +29,24 @@ from tqdm import tqdm
 from rfdnet.config import RfDNetConfig, TrainConfig, config_from_dict, config_to_dict, save_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.data.scene import read_meta, read_split
+from rfdnet.detections import Detections
 from rfdnet.errors import InputError
-from rfdnet.eval.ap import AP_MODES
+from rfdnet.eval.ap import AP_MODES, IOU_THRESHOLDS
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import atomic_path
-from rfdnet.model.detector import VoteNetDetector, postprocess
+from rfdnet.model.detector import VoteNetDetector
 from rfdnet.model.losses import detection_loss, refinement_term, shape_loss
 from rfdnet.model.rfdnet import RfDNet
+from rfdnet.pipeline import detect, refine_boxes
 from rfdnet.train import distributed as dist_utils
-from rfdnet.train.checkpoint import load_checkpoint, restore_training_state, save_checkpoint
+from rfdnet.train.checkpoint import checkpoint_stages, load_checkpoint, restore_training_state, save_checkpoint
 from rfdnet.train.distributed import DistContext
 from rfdnet.train.metrics_log import append_record, plot_curves, read_records, truncate_records
+from rfdnet.weights import load_weights, read_metadata
 
 RUN_FILES = ("last.pt", "best.pt", "metrics.jsonl", "curves.png", "config.yaml")
 # Settings a resumed run may change: how long it runs and how it reports, not what it computes.
 RESUMABLE_CHANGES = ("train.epochs", "train.val_every", "train.num_workers")
-IOU_THRESHOLDS = (0.25, 0.5)
 
 
 class Stage(enum.Enum):
@@ -105,8 +107,6 @@ def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None
 def _load_init(path: Path) -> dict:
     """The weights a stage starts from: a training checkpoint, or a weights file (`.safetensors`,
     e.g. the shipped model) as {"model": state dict, "mean_sizes", "stages"}."""
-    from rfdnet.weights import checkpoint_stages, load_weights, read_metadata  # rfdnet.weights imports rfdnet.train
-
     if path.suffix != ".safetensors":
         checkpoint = load_checkpoint(path)
         return {**checkpoint, "stages": checkpoint_stages(checkpoint)}
@@ -284,7 +284,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
     loader_generator = torch.Generator().manual_seed(tc.seed)
 
     checkpoint = None
-    held_stages = None  # a shape stage records the stages its weights went through (weights.checkpoint_stages)
+    held_stages = None  # a shape stage records the stages its weights went through (checkpoint.checkpoint_stages)
     if resume:
         checkpoint = load_checkpoint(run_dir / "last.pt")
         _check_resumable(checkpoint, config, stage, run_dir)
@@ -454,9 +454,9 @@ def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device:
     for batch in loader:
         points = batch["points"].to(device)
         outputs = model(points)
-        predictions = postprocess(outputs, nms_iou=config.detector.nms_iou, per_class=True)
-        if isinstance(model, RfDNet):
-            predictions = model.refine_detections(points, outputs, predictions)
+        predictions = detect(outputs, nms_iou=config.detector.nms_iou, per_class=True)
+        if isinstance(model, RfDNet) and config.inference.refine_boxes:
+            predictions = refine_boxes(model, points, outputs, predictions)
         for i, prediction in enumerate(predictions):
             mask = batch["box_label_mask"][i] > 0
             truth = {"boxes": batch["boxes"][i][mask].numpy(), "classes": batch["sem_cls_label"][i][mask].numpy()}
@@ -467,7 +467,7 @@ def validate(model: nn.Module, loader: DataLoader, config: RfDNetConfig, device:
     return dist_utils.broadcast_from_main(metrics, ctx)
 
 
-def _detection_metrics(scenes: list[tuple[int, dict, dict]]) -> dict[str, dict[str, Any]] | None:
+def _detection_metrics(scenes: list[tuple[int, Detections, dict]]) -> dict[str, dict[str, Any]] | None:
     """(scene index, prediction, ground truth) of every val scene -> mAP and AP in both AP modes."""
     scenes = sorted(scenes, key=lambda s: s[0])
     if not any(len(truth["boxes"]) for _, _, truth in scenes):

@@ -1,16 +1,15 @@
 """Result files of `rfdnet infer`: detections.json, one PLY mesh per object, and scene.glb.
 
-A prediction is a list of objects (DESIGN.md, contract), each a mapping or an object with
-attributes `class_id`, `score`, `box` (7,) and `mesh`: a trimesh.Trimesh or (vertices, faces) in the
-scene frame, or None.
+A prediction is a list of objects (DESIGN.md, contract): rfdnet.detections.DetectedObject, or a
+mapping or an object with attributes `class_id`, `score`, `box` (7,) and `mesh`, a trimesh.Trimesh
+or (vertices, faces) in the scene frame, or None (DetectedObject.coerce).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ import numpy as np
 import trimesh
 
 from rfdnet.classes import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES
+from rfdnet.detections import DetectedObject, as_mesh
 from rfdnet.fileio import atomic_path, write_text
 from rfdnet.geometry.transforms import wrap_angle
 
@@ -29,37 +29,6 @@ MESH_DIR = "meshes"
 # (x, y, z) -> (x, z, -y) makes glTF viewers show the floor as the floor, while the stored vertices
 # stay in scene coordinates.
 Z_UP_TO_Y_UP = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], dtype=np.float64)
-
-
-@dataclass
-class PlacedObject:
-    """One predicted object, normalised: class_id in 0..7, score, box (7,) float64, mesh or None."""
-
-    class_id: int
-    score: float
-    box: np.ndarray
-    mesh: trimesh.Trimesh | None
-
-    @property
-    def class_name(self) -> str:
-        return CLASS_NAMES[self.class_id]
-
-
-def placed_object(obj: Any) -> PlacedObject:
-    """A prediction object (mapping or attributes) as a PlacedObject."""
-    get = obj.__getitem__ if isinstance(obj, Mapping) else lambda key: getattr(obj, key)
-    box = np.asarray(get("box"), dtype=np.float64).reshape(-1)
-    if box.shape != (7,):
-        raise ValueError(f"box must have 7 numbers, got {box.shape}")
-    return PlacedObject(_class_id(get("class_id")), float(get("score")), box, as_mesh(get("mesh")))
-
-
-def as_mesh(mesh: trimesh.Trimesh | tuple[np.ndarray, np.ndarray] | None) -> trimesh.Trimesh | None:
-    """A Trimesh, or (vertices (V, 3), faces (F, 3)), as a Trimesh; None or no faces -> None."""
-    if mesh is not None and not isinstance(mesh, trimesh.Trimesh):
-        vertices, faces = mesh
-        mesh = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), process=False)
-    return mesh if mesh is not None and len(mesh.faces) else None
 
 
 def _class_id(value: Any) -> int:
@@ -92,7 +61,7 @@ def write_detections_json(path: str | os.PathLike, input_name: str, objects: Seq
     """
     path = Path(path)
     entries = []
-    for k, obj in enumerate(placed_object(o) for o in objects):
+    for k, obj in enumerate(DetectedObject.coerce(o) for o in objects):
         mesh_name = None
         if obj.mesh is not None:
             mesh_name = mesh_filename(k, obj.class_id)

@@ -19,7 +19,8 @@ import plotly.graph_objects as go
 from rfdnet.classes import CLASS_COLORS
 from rfdnet.fileio import write_text
 from rfdnet.geometry.boxes import BOX_EDGES, box_corners
-from rfdnet.viz.export import PlacedObject, placed_object, subsample
+from rfdnet.detections import DetectedObject
+from rfdnet.viz.export import subsample
 
 MAX_VIEWER_POINTS = 60_000  # WebGL scatter stays smooth in a browser; the page stays a few MB
 _POINT_SCALE = [[0.0, "#6b6b6b"], [1.0, "#d4d4d4"]]  # dark floor, light top: meshes stand out
@@ -30,7 +31,7 @@ def _rgb(class_id: int) -> str:
     return f"rgb({r},{g},{b})"
 
 
-def _label(k: int, obj: PlacedObject) -> str:
+def _label(k: int, obj: DetectedObject) -> str:
     return f"#{k:02d} {obj.class_name} {obj.score:.2f}"
 
 
@@ -42,7 +43,7 @@ def _points_trace(points: np.ndarray) -> go.Scatter3d:
     )
 
 
-def _mesh_trace(k: int, obj: PlacedObject, first_of_class: bool) -> go.Mesh3d:
+def _mesh_trace(k: int, obj: DetectedObject, first_of_class: bool) -> go.Mesh3d:
     v, f = obj.mesh.vertices.astype(np.float32), obj.mesh.faces.astype(np.int32)
     return go.Mesh3d(
         x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
@@ -54,7 +55,7 @@ def _mesh_trace(k: int, obj: PlacedObject, first_of_class: bool) -> go.Mesh3d:
     )
 
 
-def _box_trace(class_id: int, numbered: list[tuple[int, PlacedObject]]) -> go.Scatter3d:
+def _box_trace(class_id: int, numbered: list[tuple[int, DetectedObject]]) -> go.Scatter3d:
     """All boxes of one class as one line trace, segments split by NaN gaps."""
     corners = box_corners(np.stack([obj.box for _, obj in numbered]))  # (K, 8, 3)
     segments = corners[:, BOX_EDGES]  # (K, 12, 2, 3)
@@ -153,7 +154,7 @@ def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure
     """The plotly figure of write_viewer and its one-line summary. points: (N, 3) scene frame."""
     points = np.asarray(points, dtype=np.float32)[:, :3]
     shown = subsample(points, MAX_VIEWER_POINTS)
-    placed = [placed_object(o) for o in objects]
+    placed = [DetectedObject.coerce(o) for o in objects]
     traces, kinds = [_points_trace(shown)], ["points"]
     seen = set()
     for k, obj in enumerate(placed):
@@ -192,7 +193,8 @@ def write_viewer(path: str | os.PathLike, points: np.ndarray, objects: Sequence[
     """
     fig, summary = viewer_figure(points, objects)
     plot = fig.to_html(
-        full_html=False, include_plotlyjs=True, post_script=_STATUS_AFTER_PLOT,
+        # A fixed div id (plotly draws a random one): the same prediction writes the same page.
+        full_html=False, include_plotlyjs=True, post_script=_STATUS_AFTER_PLOT, div_id="rfdnet-viewer",
         default_width="100%", default_height="calc(100vh - 40px)",
         config={"displaylogo": False, "responsive": True},
     )

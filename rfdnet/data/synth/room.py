@@ -16,7 +16,7 @@ import trimesh
 from rfdnet.classes import CLASS_IDS, NUM_CLASSES
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 from rfdnet.geometry.boxes import box_corners
-from rfdnet.geometry.transforms import canonical_to_scene, wrap_angle
+from rfdnet.geometry.transforms import place_mesh, wrap_angle
 
 TABLE, CHAIR, BOOKSHELF, SOFA, TRASH_BIN, CABINET, DISPLAY, BATHTUB = (
     CLASS_IDS[n] for n in ("table", "chair", "bookshelf", "sofa", "trash_bin", "cabinet", "display", "bathtub")
@@ -96,7 +96,7 @@ class Room:
 
 
 @dataclass
-class PlacedObject:
+class RoomObject:
     """An object in the room: its shape and its box `[cx, cy, cz, dx, dy, dz, heading]`; `support`
     is the index of the object it stands on, -1 for the floor."""
 
@@ -110,22 +110,21 @@ class PlacedObject:
 
     def scene_mesh(self) -> trimesh.Trimesh:
         """The canonical mesh scaled by the box size, rotated by its heading, moved to its centre."""
-        vertices = canonical_to_scene(self.shape.mesh.vertices, self.box)
-        return trimesh.Trimesh(vertices, self.shape.mesh.faces, process=False)
+        return place_mesh(self.shape.mesh, self.box)
 
 
 @dataclass
 class RoomLayout:
     room: Room
-    objects: list[PlacedObject] = field(default_factory=list)  # placement order, distractors included
+    objects: list[RoomObject] = field(default_factory=list)  # placement order, distractors included
 
     @property
-    def labelled(self) -> list[PlacedObject]:
+    def labelled(self) -> list[RoomObject]:
         """Objects of the 8 classes, in the order their instance ids count."""
         return [o for o in self.objects if o.class_id >= 0]
 
     @property
-    def distractors(self) -> list[PlacedObject]:
+    def distractors(self) -> list[RoomObject]:
         return [o for o in self.objects if o.class_id < 0]
 
     def scan_meshes(self) -> tuple[list[trimesh.Trimesh], np.ndarray]:
@@ -317,7 +316,7 @@ class _Placer:
     def add(self, shape: ObjectShape, box: np.ndarray, support: int = -1) -> int:
         box = box.copy()
         box[6] = wrap_angle(box[6])
-        self.layout.objects.append(PlacedObject(shape, box.astype(np.float64), support))
+        self.layout.objects.append(RoomObject(shape, box.astype(np.float64), support))
         index = len(self.layout.objects) - 1
         if support >= 0:
             self.tops.setdefault(support, []).append(box[[0, 1, 3, 4, 6]])

@@ -8,28 +8,29 @@ found and the room's detection and completion AP (VOC07) against its ground-trut
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
 import numpy as np
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model
+from rfdnet.commands.infer import format_objects, write_outputs
 from rfdnet.data.io import check_output_dir
 from rfdnet.data.scene import save_scene
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
+from rfdnet.detections import Detections
+from rfdnet.eval.ap import IOU_THRESHOLDS
 from rfdnet.eval.completion import evaluate_completion
 from rfdnet.eval.detection import evaluate_detections
-from rfdnet.evaluate import as_prediction
-from rfdnet.infer import format_objects, write_outputs
-from rfdnet.model.rfdnet import place_mesh
+from rfdnet.eval.matching import GroundTruth
 
 DEMO_SEED = 20_261_214  # not a training seed: the demo room is one no model has seen (cli default)
 DEMO_POINTS = 80_000  # a room scan as the paper's, subsampled by the model to its num_points
 # The room is scored on every object above this score, as an evaluation would rank them; the low
 # tail below it only extends the precision-recall curve past where the table stops.
 SCORING_THRESHOLD = 0.05
-IOU_THRESHOLDS = (0.25, 0.5)
 
 
 def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.PathLike | None = None,
@@ -71,11 +72,10 @@ def score_room(objects: list[DetectedObject], boxes: np.ndarray, classes: np.nda
 
     boxes: (G, 7), classes: (G,), canonical_meshes: the G ground-truth shapes in their unit boxes.
     """
-    prediction = as_prediction(objects)
-    truth = {"boxes": boxes, "classes": classes,
-             "meshes": [place_mesh(mesh, box) for mesh, box in zip(canonical_meshes, boxes)]}
+    prediction = Detections.from_objects(objects)
+    truth = GroundTruth.of_canonical(boxes, classes, canonical_meshes)
     # Detection ranks the detection scores, as rfdnet evaluate does; completion the objects' scores.
-    boxes_only = prediction | {"scores": np.array([o.detection_score for o in objects], dtype=np.float64)}
+    boxes_only = dataclasses.replace(prediction, scores=prediction.detection_scores)
     detection = evaluate_detections([boxes_only], [truth], IOU_THRESHOLDS, "voc07")
     completion = evaluate_completion([prediction], [truth], IOU_THRESHOLDS, "voc07")
     return {name: {f"mAP@{t:g}": float(result[t]["mAP"]) for t in IOU_THRESHOLDS}

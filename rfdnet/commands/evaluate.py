@@ -1,0 +1,65 @@
+"""`rfdnet evaluate`: the paper's three tables for a weights file on a split of a dataset root.
+
+The protocol (which detections, which meshes, how they are matched) is rfdnet.eval.protocol's;
+this driver loads the weights, runs it, writes the metrics document and prints its table.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+from rfdnet.api import Predictor, load_model
+from rfdnet.classes import CLASS_NAMES
+from rfdnet.config import InferenceConfig
+from rfdnet.errors import InputError
+from rfdnet.eval.ap import AP_MODES
+from rfdnet.eval.protocol import assemble_metrics, score_split
+from rfdnet.eval.report import format_metrics
+from rfdnet.fileio import check_output_file, write_text
+from rfdnet.pipeline import at_resolution
+from rfdnet.weights import DEFAULT_WEIGHTS
+
+
+def evaluate_model(
+    data_root: str | os.PathLike,
+    split: str,
+    weights: str | os.PathLike | None = None,
+    out: str | os.PathLike | None = None,
+    resolution: int | None = None,
+    ap_mode: str = "voc07",
+    max_scenes: int | None = None,
+    device: str = "cpu",
+    force: bool = False,
+    precision: str = "auto",
+) -> dict:
+    """Evaluate weights file `weights` (default: the shipped weights) on `split` of `data_root`;
+    write JSON to `out` (if given) atomically, print the table; -> the metrics document.
+
+    precision: the occupancy decoder's (`rfdnet.model.precision`); the document records the one used.
+    """
+    start = time.perf_counter()
+    if ap_mode not in AP_MODES:
+        raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
+    if out is not None:
+        check_output_file(out, force)
+    model = load_model(weights, device, precision)
+    inference = at_resolution(model.inference, resolution)
+    scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype)
+    metrics = assemble_metrics(scores, ap_mode)
+    metrics.update(run_fields(model, inference, split, weights))
+    if out is not None:
+        write_text(out, json.dumps(metrics, indent=2) + "\n")
+    print(format_metrics(metrics))
+    where = f"; wrote {out}" if out is not None else ""
+    print(f"{metrics['counts']['scenes']} scenes of {split} in {time.perf_counter() - start:.1f} s{where}")
+    return metrics
+
+
+def run_fields(model: Predictor, inference: InferenceConfig, split: str, weights: str | os.PathLike | None) -> dict:
+    """What the metrics document records of the run: split, weights file, mesh grid, decoder
+    precision and the mesh iso-level of each class."""
+    return {"split": split, "weights": str(DEFAULT_WEIGHTS if weights is None else weights),
+            "resolution": inference.mesh_resolution0 * 2**inference.mesh_upsampling_steps,
+            "precision": model.precision, "mesh_thresholds": dict(zip(CLASS_NAMES, inference.class_thresholds()))}

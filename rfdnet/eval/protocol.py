@@ -1,0 +1,149 @@
+"""The evaluation protocol of `rfdnet evaluate`: the paper's three tables for a network on a split.
+
+- detection (Table 2 style): VoteNet's evaluation detections (every proposal surviving 3D NMS once
+  per class, scored objectness x class probability, boxes after the box refiner) against the GT
+  boxes, mAP at box IoU 0.25 / 0.5;
+- completion (Table 1): the same detections scoring >= MESH_SCORE_FLOOR with their meshes, ranked by
+  the pipeline's scores (times the mesh agreement when the inference settings re-score), mAP at
+  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (GT meshes: shapes/<id>.ply placed by the GT boxes);
+- reconstruction (Table 3): each matched GT object (rfdnet.eval.matching) compared in its canonical
+  frame with the detection's mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the
+  GT box diagonal, `fscore` = F-score at 1%, `occupancy_iou` on the GT shape's occupancy samples),
+  averaged over matched objects; null when none matched.
+
+Points per scene: the config's num_points, drawn with the scene's index as seed.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from rfdnet.config import InferenceConfig
+from rfdnet.data.dataset import prepare_points
+from rfdnet.data.scene import Scene, load_scene, read_split, scene_path
+from rfdnet.detections import Detections
+from rfdnet.errors import InputError
+from rfdnet.eval.ap import IOU_THRESHOLDS
+from rfdnet.eval.completion import COMPLETION_VOXEL_SIZE, completion_ap, completion_overlaps
+from rfdnet.eval.detection import evaluate_detections
+from rfdnet.eval.matching import RECONSTRUCTION_RULE, GroundTruth, matched_reconstructions
+from rfdnet.eval.reconstruction import FSCORE_RULE, reconstruction_row, reconstruction_summary
+from rfdnet.eval.report import map_section
+from rfdnet.model.rfdnet import RfDNet
+from rfdnet.pipeline import detect, reconstruct, refine_boxes
+
+# Completion and reconstruction mesh the detections scoring at least this: the ranking below it only
+# extends the precision-recall tail, and meshing every per-class proposal costs minutes per scene.
+# Detection AP ranks every detection (threshold 0), as VoteNet's evaluation does.
+MESH_SCORE_FLOOR = 0.05
+
+
+@dataclass
+class SceneScores:
+    """What the metrics take from one evaluated scene, so that its meshes can go: the evaluation
+    holds no more than one scene's meshes, whatever the size of the split.
+
+    detections: every detection (boxes, classes, scores; no meshes); truth: the GT boxes and classes
+    (no meshes); meshed_classes, meshed_scores (P,) the detections with meshes; completion_overlaps
+    (P, G) their mesh IoU with the ground truth; reconstruction: (class id, Table-3 metrics) of each
+    matched GT object; seconds: the network's time on the scene, meshes included.
+    """
+
+    detections: Detections
+    truth: GroundTruth
+    meshed_classes: np.ndarray
+    meshed_scores: np.ndarray
+    completion_overlaps: np.ndarray
+    reconstruction: list[tuple[int, dict]]
+    seconds: float
+
+
+def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, index: int,
+                  decoder_dtype: torch.dtype = torch.float32) -> tuple[Detections, Detections]:
+    """The evaluation detections of one scene: per-class proposals after 3D NMS.
+
+    -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes,
+    through the whole pipeline). Points: num_points of the scan, drawn with seed `index`.
+    """
+    points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
+    with torch.no_grad():
+        outputs = network.detector(points)
+    detections = detect(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)
+    if inference.refine_boxes:
+        detections = refine_boxes(network, points, outputs, detections)
+    meshed = reconstruct(network, points, inference, per_class=True, score_threshold=MESH_SCORE_FLOOR,
+                         outputs=outputs, decoder_dtype=decoder_dtype)
+    return detections[0], meshed[0]
+
+
+def score_scene(data_root: str | os.PathLike, detections: Detections, prediction: Detections, truth: GroundTruth,
+                rng: np.random.Generator, seconds: float = 0.0) -> SceneScores:
+    """One scene's SceneScores from its detections (boxes), its prediction (with meshes) and its
+    ground truth; rng draws the reconstruction's surface samples."""
+    return SceneScores(
+        detections=Detections(detections.boxes, detections.classes, detections.scores, detections.detection_scores,
+                              detections.proposals),
+        truth=GroundTruth(truth.boxes, truth.classes, [], truth.shape_ids),
+        meshed_classes=np.asarray(prediction.classes),
+        meshed_scores=np.asarray(prediction.scores),
+        completion_overlaps=completion_overlaps(prediction, truth),
+        reconstruction=[(int(truth.classes[g]),
+                         reconstruction_row(data_root, canonical, truth.boxes[g], truth.shape_ids[g], rng))
+                        for g, _, canonical in matched_reconstructions(prediction, truth)],
+        seconds=seconds,
+    )
+
+
+def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os.PathLike, split: str,
+                max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32) -> list[SceneScores]:
+    """Run the pipeline over (the first `max_scenes` of) a split and score each scene as it comes.
+    -> per scene its SceneScores, what assemble_metrics takes, in any AP mode."""
+    scene_ids = read_split(data_root, split)[:max_scenes]
+    if not scene_ids:
+        raise InputError(f"{data_root}: split {split!r} has no scenes")
+    rng = np.random.default_rng(0)  # surface samples of Chamfer and F-score, drawn scene after scene
+    scores = []
+    for index, scene_id in enumerate(tqdm(scene_ids, desc="evaluate", unit="scene", leave=False)):
+        scene = load_scene(scene_path(data_root, scene_id))
+        if len(scene.points) == 0:
+            raise InputError(f"{scene_id}: no points")
+        start = time.perf_counter()
+        detections, meshed = predict_scene(network, inference, scene, index, decoder_dtype)
+        seconds = time.perf_counter() - start
+        scores.append(score_scene(data_root, detections, meshed, GroundTruth.of_scene(data_root, scene), rng, seconds))
+        del detections, meshed
+        # A trimesh mesh sits in reference cycles (its caches point back at it), so only the cyclic
+        # collector frees it; that runs by object counts, not bytes, and a room's meshes are few
+        # objects holding much memory.
+        gc.collect()
+    if not any(len(s.truth.boxes) for s in scores):
+        raise InputError(f"{data_root}: split {split!r} has no ground-truth objects to evaluate against")
+    return scores
+
+
+def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
+    """The metrics document from the SceneScores of a split's scenes."""
+    truths = [s.truth for s in scores]
+    detection = evaluate_detections([s.detections for s in scores], truths, IOU_THRESHOLDS, ap_mode)
+    completion = completion_ap([s.meshed_classes for s in scores], [s.meshed_scores for s in scores],
+                               [t.classes for t in truths], [s.completion_overlaps for s in scores],
+                               IOU_THRESHOLDS, ap_mode)
+    reconstruction, per_class = reconstruction_summary([row for s in scores for row in s.reconstruction])
+    return {
+        "ap_mode": ap_mode,
+        "detection": map_section(detection),
+        "completion": map_section(completion),
+        "reconstruction": reconstruction,
+        "reconstruction_per_class": per_class,
+        "counts": {"scenes": len(scores), "gt_objects": sum(len(t.boxes) for t in truths),
+                   "reconstructed_objects": sum(len(s.reconstruction) for s in scores)},
+        "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
+                  "completion_voxel_size_m": COMPLETION_VOXEL_SIZE, "meshed_score_floor": MESH_SCORE_FLOOR},
+    }

@@ -1,0 +1,195 @@
+"""Test-time RfD-Net: the detector's proposals to placed meshes, one step per function.
+
+reconstruct runs, for each scene of a batch:
+  3D NMS (detect) -> [box refiner] -> shape codes, z = 0 (shape_codes) -> MISE + marching cubes at
+  each class's iso-level -> [mesh fit] -> [floor snap] -> placement by the boxes -> mean distance
+  of the object's points to its mesh -> [re-scoring by that agreement, rows sorted again].
+The steps in brackets are not in the paper; each is a field of InferenceConfig (stored in the
+weights), and its off value gives the paper's method. The API, `rfdnet infer`, `rfdnet evaluate`,
+`rfdnet demo` and validation during training all run these functions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import trimesh
+from torch import Tensor
+
+from rfdnet.config import InferenceConfig
+from rfdnet.detections import Detections
+from rfdnet.errors import InputError
+from rfdnet.geometry.floor import floor_height, snap_to_floor
+from rfdnet.geometry.nms import nms_3d, per_class_proposals_with_sources
+from rfdnet.geometry.transforms import place_mesh
+from rfdnet.mesh.agreement import agreement, mean_point_distance
+from rfdnet.mesh.fit import fit_box
+from rfdnet.mesh.mise import extract_meshes
+from rfdnet.model.box_refiner import apply_refinement
+from rfdnet.model.detector import decode_boxes
+from rfdnet.model.group_align import cluster_points
+from rfdnet.model.rfdnet import RfDNet
+
+
+def at_resolution(inference: InferenceConfig, resolution: int | None) -> InferenceConfig:
+    """`inference` with the MISE refinements of its first grid that reach `resolution`^3 (None: as it
+    is). The grid may be refined 0, 1 or 2 times; any other resolution is an InputError."""
+    if resolution is None:
+        return inference
+    allowed = {inference.mesh_resolution0 * 2**k: k for k in range(3)}
+    if resolution not in allowed:
+        raise InputError(f"resolution must be one of {', '.join(map(str, allowed))}, got {resolution}")
+    return dataclasses.replace(inference, mesh_upsampling_steps=allowed[resolution])
+
+
+@torch.no_grad()
+def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = True,
+           score_threshold: float = 0.0) -> list[Detections]:
+    """The detector's proposals after 3D NMS, per scene, without meshes; rows whose score is above
+    `score_threshold`. detection_scores equal scores here.
+
+    per_class: VoteNet's evaluation setting (rfdnet.geometry.nms.per_class_proposals): every
+    surviving proposal is a candidate of every class, scored objectness x class probability;
+    otherwise one class per proposal (the argmax), scored objectness x its probability, NMS across
+    classes, rows by descending score (what a user wants: one object, one class).
+    """
+    boxes = decode_boxes(outputs).cpu().numpy()
+    objectness = F.softmax(outputs["objectness_logits"], dim=-1)[..., 1].cpu().numpy()
+    class_probs = F.softmax(outputs["sem_cls_scores"], dim=-1).cpu().numpy()
+    results = []
+    for b in range(len(boxes)):
+        if per_class:
+            kept_boxes, classes, scores, sources = per_class_proposals_with_sources(
+                boxes[b], objectness[b], class_probs[b], nms_iou
+            )
+        else:
+            sources = nms_3d(boxes[b], objectness[b], nms_iou)
+            classes = class_probs[b][sources].argmax(-1)
+            scores = objectness[b][sources] * class_probs[b][sources, classes]
+            order = np.argsort(-scores, kind="stable")
+            sources, classes, scores = sources[order], classes[order], scores[order]
+            kept_boxes = boxes[b][sources]
+        chosen = np.asarray(scores) > score_threshold
+        scores = np.asarray(scores, dtype=np.float32)[chosen]
+        results.append(Detections(
+            boxes=np.asarray(kept_boxes, dtype=np.float32)[chosen],
+            classes=np.asarray(classes, dtype=np.int64)[chosen],
+            scores=scores,
+            detection_scores=scores.copy(),
+            proposals=np.asarray(sources, dtype=np.int64)[chosen],
+        ))
+    return results
+
+
+def shape_codes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], scene: int, proposals: np.ndarray,
+                refine_boxes: bool = True) -> tuple[np.ndarray, dict[str, Tensor]]:
+    """Some proposals of one scene through group & align and skip propagation (paper Eq. 1-3).
+
+    points: (B, N, 3 + F); outputs: the detector's on them; scene: which of the B; proposals: (P,)
+    indices into its K proposals -> (their boxes (P, 7) float32, corrected by the box refiner when
+    refine_boxes and the network has one; RfDNet.encode's dict for the boxes before correction).
+    """
+    index = torch.as_tensor(proposals, device=points.device)
+    xyz = points[scene:scene + 1, :, :3]
+    boxes = decode_boxes(outputs)[scene:scene + 1, index]
+    features = outputs["proposal_features"][scene:scene + 1].transpose(1, 2)[:, index]
+    encoded = network.encode(xyz, boxes, features)
+    if refine_boxes and network.box_refiner is not None:
+        boxes = apply_refinement(boxes, network.refinement(xyz, boxes, features, encoded))
+    return boxes[0].cpu().numpy(), encoded
+
+
+@torch.no_grad()
+def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], detections: list[Detections]
+                 ) -> list[Detections]:
+    """detect()'s detections with the box refiner's boxes (as they are without a refiner).
+
+    points: (B, N, 3 + F); outputs: the detector's on them; detections: detect(outputs).
+    """
+    if network.box_refiner is None:
+        return detections
+    refined = []
+    for b, det in enumerate(detections):
+        unique, inverse = np.unique(det.proposals, return_inverse=True)
+        if len(unique):
+            boxes, _ = shape_codes(network, points, outputs, b, unique)
+            det = det.with_boxes(boxes[inverse])
+        refined.append(det)
+    return refined
+
+
+def mesh_levels(sem_cls_scores: Tensor, proposals: np.ndarray, inference: InferenceConfig) -> Tensor:
+    """The iso-level of each proposal's mesh as a logit: the threshold of its most likely class.
+
+    sem_cls_scores: (K, NC) of one scene; proposals: (P,) indices into K -> (P,) float32, CPU.
+    """
+    top_class = sem_cls_scores[torch.as_tensor(proposals, device=sem_cls_scores.device)].argmax(-1).cpu()
+    thresholds = torch.tensor(inference.class_thresholds(), dtype=torch.float32)[top_class]
+    return torch.log(thresholds / (1 - thresholds))
+
+
+def object_points(points: Tensor, encoded: dict[str, Tensor]) -> list[np.ndarray]:
+    """Each proposal's cluster points that the denoiser calls foreground, in the scene frame.
+
+    points: (1, N, 3 + F) of one scene; encoded: RfDNet.encode's for its P proposals -> P arrays (M_i, 3).
+    """
+    cluster = cluster_points(points[..., :3], encoded["cluster_index"])[0].cpu().numpy()
+    foreground = (encoded["seg_logits"][0].argmax(-1) == 1).cpu().numpy()
+    return [cloud[mask] for cloud, mask in zip(cluster, foreground)]
+
+
+def fit_boxes(clouds: list[np.ndarray], meshes: list[trimesh.Trimesh], boxes: np.ndarray, iterations: int
+              ) -> np.ndarray:
+    """Each box moved so that its canonical mesh meets its object's points (rfdnet.mesh.fit.fit_box).
+
+    clouds: object_points' P arrays of one scene; meshes: their P canonical meshes; boxes: (P, 7) -> (P, 7).
+    """
+    return np.stack([box if mesh.is_empty else fit_box(mesh.vertices, box, cloud, iterations)
+                     for mesh, box, cloud in zip(meshes, boxes, clouds)])
+
+
+@torch.no_grad()
+def reconstruct(network: RfDNet, points: Tensor, inference: InferenceConfig, per_class: bool = False,
+                score_threshold: float = 0.0, outputs: dict[str, Tensor] | None = None,
+                decoder_dtype: torch.dtype = torch.float32) -> list[Detections]:
+    """Test-time RfD-Net on a batch of scans -> per scene its Detections with meshes.
+
+    points: (B, N, 3 + F); inference: the steps to run (the module docstring); per_class,
+    score_threshold: as detect's, the threshold on detection scores; outputs: the detector's outputs
+    on `points` when the caller has them; decoder_dtype: what the decoder's blocks compute in
+    (rfdnet.model.precision). Rows that share a proposal (per_class) share its mesh and box.
+    """
+    outputs = network.detector(points) if outputs is None else outputs
+    detections = detect(outputs, network.config.detector.nms_iou, per_class, score_threshold)
+    return [_reconstruct_scene(network, points, outputs, b, det, inference, decoder_dtype)
+            for b, det in enumerate(detections)]
+
+
+def _reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], b: int, det: Detections,
+                       inference: InferenceConfig, decoder_dtype: torch.dtype) -> Detections:
+    """reconstruct's steps after NMS for scene `b` of the batch."""
+    unique, inverse = np.unique(det.proposals, return_inverse=True)
+    if len(unique) == 0:
+        return dataclasses.replace(det, meshes=[], mesh_distances=np.zeros(0, dtype=np.float32))
+    boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes)
+    field = network.decoder_field(encoded["code"][0], decoder_dtype)
+    # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
+    levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)
+    meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), inference.mesh_resolution0,
+                               inference.mesh_upsampling_steps)
+    clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
+    if inference.mesh_fit_iterations > 0:
+        boxes = fit_boxes(clouds, meshes, boxes, inference.mesh_fit_iterations)
+    if inference.floor_snap_distance > 0:
+        boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), inference.floor_snap_distance)
+    placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
+    distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
+    det = dataclasses.replace(det, boxes=boxes[inverse].astype(np.float32), meshes=[placed[i] for i in inverse],
+                              mesh_distances=distances[inverse])
+    if inference.mesh_score_distance > 0:
+        weights = agreement(det.mesh_distances, inference.mesh_score_distance)
+        det = dataclasses.replace(det, scores=(det.scores * weights).astype(np.float32)).sorted_by_score()
+    return det
