@@ -9,7 +9,7 @@ import trimesh
 
 from rfdnet.cli import main
 from rfdnet.classes import CLASS_NAMES
-from test_api import CONFIDENT_CLASS, write_dataset, write_tiny_weights
+from tests.api.test_api import CONFIDENT_CLASS, write_dataset, write_tiny_weights
 
 
 @pytest.fixture

@@ -4,7 +4,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from test_dataset import SCENES, write_box_root
 
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
 from rfdnet.config import DetectorConfig, RfDNetConfig, config_to_dict, load_config, save_config
@@ -14,6 +13,7 @@ from rfdnet.eval.detection import evaluate_detections
 from rfdnet.model.box_coder import decode_heading, decode_size, encode_heading, encode_size
 from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
 from rfdnet.model.losses import detection_loss
+from tests.data.test_dataset import SCENES, write_box_root
 
 TINY = DetectorConfig(
     sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),

@@ -10,7 +10,7 @@ from rfdnet.data.scene import load_shape, load_shape_mesh, load_scene, read_meta
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset, split_scenes
 from rfdnet.data.synth.scanner import ScannerConfig
 from rfdnet.errors import InputError
-from test_room import BoxSource
+from tests.data.synth.test_room import BoxSource
 
 SMALL = SynthConfig(num_scenes=2, seed=5, num_points=5000, scanner=ScannerConfig(views=12, width=80, height=60))
 

@@ -8,7 +8,7 @@ import pytest
 from rfdnet.cli import main
 from rfdnet.data.scene import load_shape_mesh
 from rfdnet.model.rfdnet import place_mesh
-from test_api import write_dataset, write_tiny_weights
+from tests.api.test_api import write_dataset, write_tiny_weights
 
 SECTIONS = {
     "detection": {"mAP@0.25", "mAP@0.5", "per_class"},

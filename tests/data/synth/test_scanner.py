@@ -7,7 +7,7 @@ from rfdnet.data.synth import scanner
 from rfdnet.data.synth.room import generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, Trajectory, depth_sigma, look_at, scan_room, walk_trajectory
 from rfdnet.geometry.boxes import points_in_box
-from test_room import BoxSource
+from tests.data.synth.test_room import BoxSource
 
 EXACT = ScannerConfig(noise=(0.0, 0.0, 0.0), outlier_fraction=0.0, width=120, height=90)
 

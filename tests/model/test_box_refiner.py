@@ -103,7 +103,7 @@ def test_a_refiner_config_loads_weights_trained_without_one(tmp_path):
     from rfdnet.model.rfdnet import RfDNet
     from rfdnet.train.trainer import load_initial_weights
 
-    from test_rfdnet import CONFIG
+    from tests.model.test_rfdnet import CONFIG
 
     plain = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
     config = RfDNetConfig(detector=CONFIG.detector, shape=type(CONFIG.shape)(**{

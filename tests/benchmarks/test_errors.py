@@ -8,7 +8,7 @@ import pytest
 
 from rfdnet.errors import InputError, run_script
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 
 def test_run_script_turns_an_input_error_into_one_line_and_exit_2(capsys, monkeypatch):

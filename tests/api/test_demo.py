@@ -6,7 +6,7 @@ from rfdnet.cli import main
 from rfdnet.data.scene import load_scene
 from rfdnet.demo import run_demo, score_room
 from rfdnet.errors import InputError
-from test_api import write_tiny_weights
+from tests.api.test_api import write_tiny_weights
 
 
 def test_demo_runs_the_model_on_a_fresh_room_and_refuses_to_overwrite(tmp_path, capsys, one_thread):

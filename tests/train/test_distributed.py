@@ -7,7 +7,7 @@ import torch.multiprocessing as mp
 from rfdnet.train import train
 from rfdnet.train.checkpoint import load_checkpoint
 from rfdnet.train.metrics_log import read_records
-from test_train import tiny_config, write_tiny_root
+from tests.train.test_train import tiny_config, write_tiny_root
 
 WORLD_SIZE = 2
 
