@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from rfdnet.config import RfDNetConfig, ShapeConfig, load_config
+from rfdnet.config import DetectorConfig, RfDNetConfig, ShapeConfig, config_to_dict, load_config, save_config
 from rfdnet.errors import InputError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -54,3 +54,32 @@ def test_the_stage_configs_share_the_cpu_small_network():
 def test_test_time_shape_settings_are_checked(field, value, message):
     with pytest.raises(InputError, match=re.escape(message)):
         ShapeConfig(**{field: value})
+
+
+def test_config_files_load():
+    assert load_config("configs/paper.yaml") == RfDNetConfig()
+    small = load_config("configs/cpu-small.yaml")
+    assert small.data.num_points == 20_000 and small.detector.num_seeds == 512
+    assert small.detector.num_proposals == 128 and small.detector.sa_radii == DetectorConfig().sa_radii
+
+
+def test_config_round_trip(tmp_path):
+    config = load_config("configs/cpu-small.yaml")
+    save_config(tmp_path / "c.yaml", config)
+    assert load_config(tmp_path / "c.yaml") == config
+    assert config_to_dict(config)["detector"]["sa_mlps"][0] == [32, 32, 64]
+
+
+@pytest.mark.parametrize("text, message", [
+    ("detector:\n  num_propsals: 8\n", "detector.num_propsals"),
+    ("trainer: {}\n", "'trainer'"),
+    ("detector:\n  num_proposals: many\n", "expected an integer"),
+    ("detector:\n  sa_radii: [0.2, 0.4]\n", "4 entries"),
+    ("data:\n  scale_range: [0.9]\n", "expected 2 values"),
+    ("detector: [1, 2\n", "not valid YAML"),
+])
+def test_bad_config_raises_input_error(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(InputError, match=message):
+        load_config(path)

@@ -6,9 +6,8 @@ import pytest
 import torch
 
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
-from rfdnet.config import DetectorConfig, RfDNetConfig, config_to_dict, load_config, save_config
+from rfdnet.config import DetectorConfig
 from rfdnet.data.dataset import SceneDataset, collate
-from rfdnet.errors import InputError
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.model.box_coder import decode_heading, decode_size, encode_heading, encode_size
 from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
@@ -188,32 +187,3 @@ def test_detector_overfits_two_scenes(root, one_thread):
     ground_truths = [{"boxes": np.asarray(boxes), "classes": np.asarray(classes)} for boxes, classes in SCENES.values()]
     result = evaluate_detections(predictions, ground_truths, iou_thresholds=(0.25, 0.5))
     assert result[0.5]["mAP"] > 0.9, result
-
-
-def test_config_files_load():
-    assert load_config("configs/paper.yaml") == RfDNetConfig()
-    small = load_config("configs/cpu-small.yaml")
-    assert small.data.num_points == 20_000 and small.detector.num_seeds == 512
-    assert small.detector.num_proposals == 128 and small.detector.sa_radii == DetectorConfig().sa_radii
-
-
-def test_config_round_trip(tmp_path):
-    config = load_config("configs/cpu-small.yaml")
-    save_config(tmp_path / "c.yaml", config)
-    assert load_config(tmp_path / "c.yaml") == config
-    assert config_to_dict(config)["detector"]["sa_mlps"][0] == [32, 32, 64]
-
-
-@pytest.mark.parametrize("text, message", [
-    ("detector:\n  num_propsals: 8\n", "detector.num_propsals"),
-    ("trainer: {}\n", "'trainer'"),
-    ("detector:\n  num_proposals: many\n", "expected an integer"),
-    ("detector:\n  sa_radii: [0.2, 0.4]\n", "4 entries"),
-    ("data:\n  scale_range: [0.9]\n", "expected 2 values"),
-    ("detector: [1, 2\n", "not valid YAML"),
-])
-def test_bad_config_raises_input_error(tmp_path, text, message):
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    with pytest.raises(InputError, match=message):
-        load_config(path)
