@@ -8,18 +8,16 @@ import torch
 import trimesh
 
 from rfdnet.classes import CLASS_NAMES, REFERENCE_MEAN_SIZES
-from rfdnet.config import DataConfig, DetectorConfig, RfDNetConfig, ShapeConfig, config_to_dict
-from rfdnet.data.scene import Scene, save_scene, save_shape, scene_path, write_meta, write_split
-from rfdnet.data.shape_sampling import surface_points
-from rfdnet.data.synth.furniture import make_furniture
+from rfdnet.config import DataConfig, ShapeConfig, config_to_dict
+from rfdnet.data.scene import Scene
 from rfdnet.errors import InputError
-from rfdnet.geometry.transforms import canonical_to_scene, scene_to_canonical
+from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.weights import export_checkpoint, load_weights, read_metadata, save_weights
+from tests.conftest import tiny_config, tiny_detector, write_rooms
 
-TINY = RfDNetConfig(
-    detector=DetectorConfig(
-        sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
+TINY = tiny_config(
+    detector=tiny_detector(
         sa_mlps=((8, 8, 16), (16, 16, 32), (16, 16, 32), (16, 16, 32)), fp_mlps=((32, 32), (32, 32)),
         vote_mlp=(32,), num_proposals=16, aggregation_mlp=(16, 16, 32), proposal_mlp=(32,),
     ),
@@ -56,29 +54,8 @@ def write_tiny_weights(path) -> None:
 
 def write_dataset(root, num_scenes: int = 2, split: str = "test") -> list[Scene]:
     """Rooms of a floor and two procedural objects (a table and a chair), as surface points."""
-    rng = np.random.default_rng(0)
-    scenes, ids = [], []
-    for s in range(num_scenes):
-        floor = np.column_stack([rng.uniform(-2, 2, (600, 2)), rng.normal(0, 0.005, 600)])
-        points, instances, boxes, classes, shape_ids = [floor], [np.full(600, -1)], [], [], []
-        for k, (class_id, xy) in enumerate([(0, (-0.8, 0.4)), (1, (0.9, -0.5))]):
-            shape = make_furniture(class_id, rng)
-            box = np.array([*xy, shape.size[2] / 2, *shape.size, rng.uniform(-np.pi, np.pi)])
-            shape_id = f"s{s}_{k}"
-            save_shape(root, shape_id, shape.samples, shape.mesh)
-            points.append(canonical_to_scene(surface_points(shape.mesh, 500, rng), box))
-            instances.append(np.full(500, k))
-            boxes.append(box), classes.append(class_id), shape_ids.append(shape_id)
-        instances = np.concatenate(instances)
-        scene = Scene(np.concatenate(points), instances,
-                      np.where(instances >= 0, np.array(classes)[instances], -1), boxes, classes, shape_ids)
-        save_scene(scene_path(root, f"room{s}"), scene)
-        scenes.append(scene)
-        ids.append(f"room{s}")
-    for name in ("train", "val", "test"):
-        write_split(root, name, ids if name == split else [])
-    write_meta(root, "test", {})
-    return scenes
+    return write_rooms(root, [f"room{s}" for s in range(num_scenes)], [split], floor_points=600, object_points=500,
+                       objects=[(0, (-0.8, 0.4), None), (1, (0.9, -0.5), None)], shape_id="s{scene}_{object}")
 
 
 def test_weights_round_trip_keeps_every_tensor(tmp_path):

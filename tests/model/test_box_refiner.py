@@ -6,7 +6,6 @@ import numpy as np
 import torch
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
-from rfdnet.config import RfDNetConfig
 from rfdnet.geometry.boxes import iou_3d
 from rfdnet.model.box_refiner import (HEADING_LIMIT, BoxRefiner, apply_refinement, box_frame, refinement_loss,
                                       refinement_targets)
@@ -103,12 +102,10 @@ def test_a_refiner_config_loads_weights_trained_without_one(tmp_path):
     from rfdnet.model.rfdnet import RfDNet
     from rfdnet.train.trainer import load_initial_weights
 
-    from tests.model.test_rfdnet import CONFIG
+    from tests.conftest import tiny_config, tiny_shape
 
-    plain = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
-    config = RfDNetConfig(detector=CONFIG.detector, shape=type(CONFIG.shape)(**{
-        **CONFIG.shape.__dict__, "box_refinement": True}))
-    refined = RfDNet(config, REFERENCE_MEAN_SIZES)
+    plain = RfDNet(tiny_config(), REFERENCE_MEAN_SIZES)
+    refined = RfDNet(tiny_config(shape=tiny_shape(box_refinement=True)), REFERENCE_MEAN_SIZES)
     load_initial_weights(refined, {"model": plain.state_dict()}, tmp_path / "plain.pt")
     assert torch.equal(refined.decoder.fc_out.weight, plain.decoder.fc_out.weight)
     assert torch.count_nonzero(refined.box_refiner.head[-1].weight) == 0

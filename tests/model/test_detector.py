@@ -12,13 +12,10 @@ from rfdnet.eval.detection import evaluate_detections
 from rfdnet.model.box_coder import decode_heading, decode_size, encode_heading, encode_size
 from rfdnet.model.detector import VoteNetDetector, decode_boxes, postprocess
 from rfdnet.model.losses import detection_loss
+from tests.conftest import tiny_detector
 from tests.data.test_dataset import SCENES, write_box_root
 
-TINY = DetectorConfig(
-    sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
-    sa_mlps=((16, 16, 32), (32, 32, 64), (32, 32, 64), (32, 32, 64)), fp_mlps=((64, 64), (64, 64)),
-    vote_mlp=(64, 64), num_proposals=32, aggregation_mlp=(32, 32, 32), proposal_mlp=(32, 32),
-)
+TINY = tiny_detector(num_proposals=32)
 # Fits two rooms of boxes to mAP@0.5 > 0.9 in a few hundred steps on a CPU. Every vote is a
 # proposal centre (128 of 128): with fewer, FPS over the unsupervised background votes can leave a
 # small object without a proposal within the positive radius, and it then never learns its box.

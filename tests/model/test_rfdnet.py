@@ -7,53 +7,21 @@ import pytest
 import torch
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
-from rfdnet.config import DetectorConfig, RfDNetConfig, ShapeConfig
 from rfdnet.data.dataset import SceneDataset, collate
-from rfdnet.data.scene import Scene, load_shape_mesh, save_scene, save_shape, scene_path, write_meta, write_split
-from rfdnet.data.shape_sampling import surface_points
-from rfdnet.data.synth.furniture import make_furniture
+from rfdnet.data.scene import load_shape_mesh
 from rfdnet.errors import InputError
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.detection import evaluate_detections
-from rfdnet.geometry.transforms import canonical_to_scene
 from rfdnet.model.losses import detection_loss, shape_loss
 from rfdnet.model.rfdnet import RfDNet, place_mesh
+from tests.conftest import tiny_config, tiny_room
 
-DETECTOR = DetectorConfig(
-    sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
-    sa_mlps=((16, 16, 32), (32, 32, 64), (32, 32, 64), (32, 32, 64)), fp_mlps=((64, 64), (64, 64)),
-    vote_mlp=(64, 64), num_proposals=128, aggregation_mlp=(32, 32, 32), proposal_mlp=(32, 32),
-)
-SHAPE = ShapeConfig(num_proposals=16, group_radius=1.2, group_points=128, align_hidden=32, denoiser_hidden=32,
-                    code_dim=64, encoder_hidden=64, latent_dim=8, latent_hidden=32, decoder_width=64,
-                    num_queries=256, mesh_resolution0=16, mesh_upsampling_steps=1)
-CONFIG = RfDNetConfig(detector=DETECTOR, shape=SHAPE)
-
-
-def _write_room(root):
-    """One room: a floor, a table and a chair from the procedural generators, as surface points."""
-    rng = np.random.default_rng(0)
-    floor = np.column_stack([rng.uniform(-2, 2, (800, 2)), rng.normal(0, 0.005, 800)])
-    points, instances, boxes, classes, ids = [floor], [np.full(800, -1)], [], [], []
-    for k, (class_id, xy, heading) in enumerate([(0, (-0.8, 0.3), 0.4), (1, (0.9, -0.5), 2.0)]):
-        shape = make_furniture(class_id, rng)
-        box = np.array([*xy, shape.size[2] / 2, *shape.size, heading])
-        save_shape(root, f"s{k}", shape.samples, shape.mesh)
-        points.append(canonical_to_scene(surface_points(shape.mesh, 900, rng), box))
-        instances.append(np.full(900, k))
-        boxes.append(box), classes.append(class_id), ids.append(f"s{k}")
-    instances = np.concatenate(instances)
-    scene = Scene(np.concatenate(points), instances, np.where(instances >= 0, np.array(classes)[instances], -1),
-                  boxes, classes, ids)
-    save_scene(scene_path(root, "room"), scene)
-    for split in ("train", "val", "test"):
-        write_split(root, split, ["room"])
-    write_meta(root, "test", {})
-    return scene
+CONFIG = tiny_config()
+DETECTOR, SHAPE = CONFIG.detector, CONFIG.shape
 
 
 def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
-    _write_room(tmp_path)
+    tiny_room(tmp_path)
     batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
     torch.manual_seed(0)
     model = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
@@ -73,7 +41,7 @@ def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
 
 
 def test_feature_dropout_hides_the_proposal_feature_from_the_encoder_in_training_only(tmp_path, one_thread):
-    _write_room(tmp_path)
+    tiny_room(tmp_path)
     batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
     torch.manual_seed(0)
     config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, feature_dropout=0.5))
@@ -103,7 +71,7 @@ def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
 
     The paper's stages in miniature: the detector first, then the shape branch on the fixed detector.
     """
-    scene = _write_room(tmp_path)
+    scene = tiny_room(tmp_path)
     dataset = SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)
     torch.manual_seed(0)
     model = RfDNet(CONFIG, REFERENCE_MEAN_SIZES)
@@ -234,7 +202,7 @@ def test_trainer_runs_the_shape_stages_from_a_detection_checkpoint(tmp_path, one
     from rfdnet.train import train
     from rfdnet.train.metrics_log import read_records
 
-    _write_room(tmp_path / "data")
+    tiny_room(tmp_path / "data")
     config = dataclasses.replace(
         CONFIG, data=DataConfig(num_points=2048, augment=True),
         train=TrainConfig(epochs=1, batch_size=1, num_workers=0, val_every=1),
@@ -279,7 +247,7 @@ def test_box_refinement_trains_and_places_the_meshes(tmp_path, one_thread):
     from rfdnet.geometry.transforms import scene_to_canonical
     from rfdnet.model.detector import postprocess
 
-    _write_room(tmp_path)
+    tiny_room(tmp_path)
     batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
     torch.manual_seed(0)
     config = dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, box_refinement=True))

@@ -11,7 +11,7 @@ from torch import nn
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
 from rfdnet.cli import main
-from rfdnet.config import DataConfig, DetectorConfig, RfDNetConfig, TrainConfig, config_to_dict, load_config
+from rfdnet.config import DataConfig, RfDNetConfig, TrainConfig, config_to_dict, load_config
 from rfdnet.data.scene import Scene, save_scene, scene_path, write_meta, write_split
 from rfdnet.errors import InputError
 from rfdnet.geometry.transforms import rotz
@@ -20,11 +20,11 @@ from rfdnet.train.checkpoint import (
     capture_rng_state, load_checkpoint, restore_rng_state, restore_training_state, save_checkpoint,
 )
 from rfdnet.train.metrics_log import append_record, plot_curves, read_records, truncate_records
+from tests.conftest import tiny_detector
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
-TINY_DETECTOR = DetectorConfig(
-    sa_centers=(256, 128, 64, 32), sa_samples=(16, 8, 8, 8),
+TINY_DETECTOR = tiny_detector(
     sa_mlps=((16, 16, 32), (32, 32, 32), (32, 32, 32), (32, 32, 32)), fp_mlps=((32, 32), (32, 32)),
     vote_mlp=(32,), num_proposals=32, aggregation_mlp=(32, 32), proposal_mlp=(32,),
 )
