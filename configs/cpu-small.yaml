@@ -28,7 +28,8 @@ shape:
   encoder_hidden: 128                    # paper 256
   decoder_width: 128                     # paper 256
   num_queries: 1024                      # paper 2048 (half inside, half outside)
-  # Mesh iso-levels chosen on validation (docs/results/mesh_threshold.md; the paper's: 0.5 for all):
-  # balanced training queries make thin furniture thick at 0.5.
+  # Test-time settings. Mesh iso-levels chosen on validation for earlier weights of this network (the
+  # paper's: 0.5 for all): balanced training queries make thin furniture thick at 0.5. The shipped
+  # weights carry their own (recipes/rfdnet-synth/completion-mixed3000.yaml).
   mesh_threshold: 0.65
   mesh_class_thresholds: [0.85, 0.65, 0.4, 0.6, 0.65, 0.5, 0.65, 0.65]   # table chair bookshelf sofa trash_bin cabinet display bathtub

@@ -7,6 +7,7 @@ from rfdnet.config import RfDNetConfig, ShapeConfig, load_config
 from rfdnet.errors import InputError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "rfdnet-synth"
 
 
 def test_a_base_config_is_overridden_section_by_section(tmp_path):
@@ -35,8 +36,8 @@ def test_bad_bases_are_input_errors(tmp_path):
 
 def test_the_stage_configs_share_the_cpu_small_network():
     small = load_config(CONFIGS / "cpu-small.yaml")
-    for name in ("cpu-small-completion.yaml", "cpu-small-joint.yaml"):
-        stage = load_config(CONFIGS / name)
+    for name in ("completion.yaml", "joint.yaml"):
+        stage = load_config(RECIPE / name)
         assert stage.detector == small.detector and stage.shape == small.shape and stage.data == small.data
         assert stage.train != small.train
     load_config(CONFIGS / "paper.yaml")

@@ -16,7 +16,8 @@ def test_the_shipped_weights_are_a_small_safetensors_file_with_a_model_card():
     # A trained detector and a trained shape branch (the last stage is a shape stage).
     assert meta["stages"][0] == "detection" and meta["stages"][-1] in ("completion", "joint", "refine")
     # The network of configs/cpu-small.yaml, as its last stage's config sets it.
-    last_stage = load_config(Path(__file__).resolve().parents[1] / "configs" / "cpu-small-completion-mixed3000-shipped.yaml")
+    recipe = Path(__file__).resolve().parents[1] / "recipes" / "rfdnet-synth"
+    last_stage = load_config(recipe / "completion-mixed3000.yaml")
     shipped = config_from_dict(RfDNetConfig, meta["config"])
     assert shipped.detector == last_stage.detector and shipped.shape == last_stage.shape
 
