@@ -8,6 +8,7 @@ from rfdnet.config import (DetectorConfig, InferenceConfig, RfDNetConfig, ShapeC
 from rfdnet.errors import InputError
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "rfdnet-synth"
 
 
 def test_a_base_config_is_overridden_section_by_section(tmp_path):
@@ -36,11 +37,22 @@ def test_bad_bases_are_input_errors(tmp_path):
 
 def test_the_stage_configs_share_the_cpu_small_network():
     small = load_config(CONFIGS / "cpu-small.yaml")
-    for name in ("cpu-small-completion.yaml", "cpu-small-joint.yaml"):
-        stage = load_config(CONFIGS / name)
+    for name in ("completion.yaml", "joint.yaml"):
+        stage = load_config(RECIPE / name)
         assert stage.detector == small.detector and stage.shape == small.shape and stage.data == small.data
         assert stage.train != small.train
     load_config(CONFIGS / "paper.yaml")
+
+
+def test_every_recipe_stage_loads_and_is_one_base_deep():
+    import yaml
+
+    stages = sorted(RECIPE.glob("*.yaml"))
+    assert stages
+    for path in stages:
+        load_config(path)
+        base = yaml.safe_load(path.read_text()).get("base")
+        assert base is None or "base" not in yaml.safe_load((path.parent / base).read_text()), path.name
 
 
 @pytest.mark.parametrize("field, value, message", [
