@@ -90,7 +90,7 @@ class ShapeConfig:
     align_hidden: int = 128  # MLP1 / MLP2 width of the (ΔR, Δc) regressor
     # Not in the paper: each entry of ΔR soft-clipped to +-align_max_delta (0: unbounded, the paper's).
     # Unbounded, ΔR grew to a norm of 14 against R^-1's 1.73 in our cpu-small runs, so that the points
-    # no longer turned with the box (docs/results/shape.md).
+    # no longer turned with the box (docs/experiments.md).
     align_max_delta: float = 0.0
     denoiser_hidden: int = 128
     code_dim: int = 512  # D_s, the shape code of the skip-propagation encoder

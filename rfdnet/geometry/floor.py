@@ -2,7 +2,7 @@
 
 Furniture stands on the floor, and a scan sees the floor better than any box bottom: it is the
 largest horizontal surface and the lowest. A predicted box is a few centimetres off at its bottom
-(docs/results/shape.md), which at the 4.7 cm voxels of completion AP costs a chair or a cabinet a
+(docs/experiments.md), which at the 4.7 cm voxels of completion AP costs a chair or a cabinet a
 layer of its mesh, while its top is better placed. `snap_to_floor` puts the bottom of each box that
 ends near the floor onto it and keeps its top; boxes that end higher (a display on a table) stay.
 """

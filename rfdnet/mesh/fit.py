@@ -2,7 +2,7 @@
 
 The paper places each canonical mesh by its box. At the 4.7 cm voxels of completion AP a box a few
 centimetres off costs a table or a chair most of its overlap with the ground truth
-(docs/results/shape.md). The mesh knows where its surfaces are, and the scan points the denoiser
+(docs/experiments.md). The mesh knows where its surfaces are, and the scan points the denoiser
 calls the object's should lie on them. `fit_box` moves the box so that they do: trimmed ICP in the
 box's own frame, over the heading, the centre and a per-axis scale drawn towards 1 (a partial scan
 sees one side, where a shift and a growth look alike). The canonical mesh does not change, only

@@ -3,7 +3,7 @@
 Not part of RfD-Net. The paper places every canonical mesh with the detector's box, and on our
 validation rooms it is the box, more than the shape, that keeps a mesh from IoU 0.5 with its
 ground truth: with the ground-truth box the predicted meshes reach 0.5 for 73% of the matched
-objects, with the predicted box 40% (docs/results/shape.md).
+objects, with the predicted box 40% (docs/experiments.md).
 
 A PointNet reads the cluster of group & align in the proposal's unit box frame (without the
 learned ΔR, Δc, so that the frame is the one the residual is in) with the denoiser's foreground
