@@ -6,11 +6,14 @@ A weights file holds the model's state dict (tensors only) and, in the safetenso
 `inference` (the InferenceConfig the test-time pipeline runs, JSON), `mean_sizes` (NC x 3, JSON)
 and `stages` (JSON list of the training stages whose weights it holds; ["detection"] means the
 shape branch is at its initialisation). `training` (JSON: epoch, best val mAP, source checkpoint)
-is optional. Version 1 files (the inference fields inside `config`'s shape section) still load.
+is optional. `sha256` is the digest of the other metadata and every tensor (names, dtypes, shapes,
+bytes), so that a damaged file is told apart from a foreign one. Version 1 files (no digest, the
+inference fields inside `config`'s shape section) still load.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -57,15 +60,25 @@ def save_weights(path: str | os.PathLike, model: RfDNet, stages: Sequence[str] =
     }
     if training is not None:
         metadata["training"] = json.dumps(training)
+    metadata["sha256"] = digest(tensors, metadata)
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=metadata)
 
 
-def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
-    """The decoded metadata of a weights file: format_version, config (dict, the RfDNetConfig with
-    its inference section), mean_sizes (NC, 3), stages (list), training (dict or None). A missing
-    or foreign file raises InputError."""
-    path = Path(path)
+def digest(tensors: dict[str, torch.Tensor], metadata: dict[str, str]) -> str:
+    """sha256 of a weights file's metadata (all but its `sha256`) and tensors, in key order."""
+    h = hashlib.sha256()
+    for key in sorted(k for k in metadata if k != "sha256"):
+        h.update(f"{key}\0{metadata[key]}\0".encode())
+    for name in sorted(tensors):
+        tensor = tensors[name].detach().cpu().contiguous()
+        h.update(f"{name}\0{tensor.dtype}\0{tuple(tensor.shape)}\0".encode())
+        h.update(tensor.reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
+def _raw_metadata(path: Path) -> dict[str, str]:
+    """The metadata strings of an rfdnet weights file of a version this reads; else InputError."""
     if not path.is_file():
         raise InputError(f"{path}: no such weights file")
     try:
@@ -78,6 +91,15 @@ def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
     if raw.get("format_version") not in READABLE_VERSIONS:
         raise InputError(f"{path}: weights format version {raw.get('format_version')}; "
                          f"this rfdnet reads versions {', '.join(READABLE_VERSIONS)}")
+    return raw
+
+
+def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """The decoded metadata of a weights file: format_version, config (dict, the RfDNetConfig with
+    its inference section), mean_sizes (NC, 3), stages (list), training (dict or None). A missing
+    or foreign file raises InputError."""
+    path = Path(path)
+    raw = _raw_metadata(path)
     try:
         config = json.loads(raw["config"])
         if raw["format_version"] != "1":  # version 1 kept the inference settings inside `shape`
@@ -97,13 +119,20 @@ def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
 
 
 def load_weights(path: str | os.PathLike, device: str | torch.device = "cpu") -> RfDNet:
-    """Rebuild the RfDNet of a weights file on `device`, in eval mode."""
+    """Rebuild the RfDNet of a weights file on `device`, in eval mode. A file whose digest does not
+    match its contents (a bit flipped, a tensor cut) is an InputError naming it."""
     meta = read_metadata(path)
-    model = RfDNet(read_config(path), meta["mean_sizes"])
     try:
         state = load_file(str(path), device="cpu")
+    except SafetensorError as exc:
+        raise InputError(f"{path}: damaged weights file ({first_line(exc)})") from None
+    raw = _raw_metadata(Path(path))
+    if raw["format_version"] != "1" and raw.get("sha256") != digest(state, raw):
+        raise InputError(f"{path}: damaged weights file (its sha256 digest does not match its contents)")
+    model = RfDNet(read_config(path), meta["mean_sizes"])
+    try:
         model.load_state_dict(state)
-    except (SafetensorError, RuntimeError) as exc:
+    except RuntimeError as exc:
         raise InputError(f"{path}: weights do not fit their config ({first_line(exc)})") from None
     return model.to(device).eval()
 

@@ -222,6 +222,25 @@ def test_weights_of_format_1_load_with_their_inference_settings(tmp_path):
         load_weights(tmp_path / "v9.safetensors")
 
 
+def test_a_damaged_weights_file_is_named_not_loaded(tmp_path):
+    """A flipped bit in a tensor or in the metadata, or a cut file: one InputError naming the file."""
+    save_weights(tmp_path / "w.safetensors", tiny_model())
+    data = (tmp_path / "w.safetensors").read_bytes()
+    header = 8 + int.from_bytes(data[:8], "little")
+    flipped = bytearray(data)
+    flipped[header + (len(data) - header) // 2] ^= 0x04
+    (tmp_path / "tensor.safetensors").write_bytes(bytes(flipped))
+    metadata = bytearray(data)
+    at = data.index(b'mesh_threshold\\": 0.5')  # a JSON string inside the JSON header
+    metadata[at + len(b'mesh_threshold\\": 0.')] = ord("6")  # still valid, but not what was written
+    (tmp_path / "meta.safetensors").write_bytes(bytes(metadata))
+    (tmp_path / "cut.safetensors").write_bytes(data[:-100])
+    for name in ("tensor", "meta", "cut"):
+        with pytest.raises(InputError, match=rf"{name}\.safetensors: (damaged weights file|not a safetensors)"):
+            load_weights(tmp_path / f"{name}.safetensors")
+    load_weights(tmp_path / "w.safetensors")
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
 def test_cuda_without_a_gpu_is_an_input_error(tmp_path):
     from rfdnet import load_model
