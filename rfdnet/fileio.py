@@ -48,6 +48,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Delete the temporary files atomic_path left in `folder` when its process was killed -> them."""
+    stale = [p for p in Path(folder).glob(".*.tmp*") if p.is_file()]
+    for path in stale:
+        path.unlink()
+    return stale
+
+
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed entry timestamps: same arrays, same bytes
 
 

@@ -33,7 +33,7 @@ from rfdnet.detections import Detections
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES, IOU_THRESHOLDS
 from rfdnet.eval.detection import evaluate_detections
-from rfdnet.fileio import atomic_path
+from rfdnet.fileio import atomic_path, remove_temporaries
 from rfdnet.model.detector import VoteNetDetector
 from rfdnet.model.losses import detection_loss, refinement_term, shape_loss
 from rfdnet.model.rfdnet import RfDNet
@@ -340,6 +340,7 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
     metrics_path = run_dir / "metrics.jsonl"
     if ctx.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
+        remove_temporaries(run_dir)  # those of a run killed mid-write
         save_config(run_dir / "config.yaml", config)
         truncate_records(metrics_path, start_epoch)
 
@@ -362,17 +363,20 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
                 best_map = val["voc07"]["mAP@0.5"] if improved else best_map
         record["seconds"] = time.perf_counter() - started
         if ctx.is_main:
+            # last.pt appearing is the epoch's commit point: whatever else the epoch writes comes first,
+            # so that a run killed anywhere and resumed redoes the epoch and writes the same files.
             append_record(metrics_path, record)
-            save_checkpoint(
-                run_dir / "last.pt", model=model, optimizer=optimizer, scheduler=scheduler, epoch=epoch + 1,
-                global_step=global_step, best_map=best_map, stage=stage.value, config=config_to_dict(config),
-                mean_sizes=mean_sizes, loader_generator=loader_generator, device=device, stages=held_stages,
-            )
-            if improved:
-                with atomic_path(run_dir / "best.pt") as tmp:
-                    shutil.copyfile(run_dir / "last.pt", tmp)
             if validate_now:
                 plot_curves(read_records(metrics_path), run_dir / "curves.png")
+            with atomic_path(run_dir / "last.pt") as last:
+                save_checkpoint(
+                    last, model=model, optimizer=optimizer, scheduler=scheduler, epoch=epoch + 1,
+                    global_step=global_step, best_map=best_map, stage=stage.value, config=config_to_dict(config),
+                    mean_sizes=mean_sizes, loader_generator=loader_generator, device=device, stages=held_stages,
+                )
+                if improved:
+                    with atomic_path(run_dir / "best.pt") as tmp:
+                        shutil.copyfile(last, tmp)
         dist_utils.barrier(ctx)
     return TrainResult(model=model, epoch=max(start_epoch, tc.epochs), global_step=global_step, best_map=best_map,
                        run_dir=run_dir, is_main=ctx.is_main)
