@@ -181,6 +181,48 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
+def _cmd_tune_mesh_threshold(args: argparse.Namespace) -> None:
+    from rfdnet.commands.tune import tune_mesh_threshold
+
+    tune_mesh_threshold(args.weights, args.data, args.split, args.max_scenes, args.resolution, args.thresholds,
+                        args.out, args.write_weights, args.force, args.device, args.precision)
+
+
+def _cmd_tune_score_distance(args: argparse.Namespace) -> None:
+    from rfdnet.commands.tune import tune_score_distance
+
+    tune_score_distance(args.weights, args.data, args.split, args.max_scenes, args.choose_scenes, args.resolution,
+                        args.scales, args.out, args.write_weights, args.force, args.device, args.precision)
+
+
+def _cmd_tune_floor_snap(args: argparse.Namespace) -> None:
+    from rfdnet.commands.tune import tune_floor_snap
+
+    tune_floor_snap(args.weights, args.data, args.split, args.max_scenes, args.choose_scenes, args.resolution,
+                    args.distances, args.out, args.write_weights, args.force, args.device, args.precision)
+
+
+def _add_tune_args(p: argparse.ArgumentParser, max_scenes: int, out: str, choose_scenes: bool) -> None:
+    """The options every `rfdnet tune` subcommand shares."""
+    p.add_argument("--weights", required=True, help="weights file (.safetensors) whose setting to choose")
+    p.add_argument("--data", required=True, help="dataset root")
+    p.add_argument("--split", default="val", choices=("train", "val", "test"), help="default val")
+    p.add_argument("--max-scenes", type=_positive_int, default=max_scenes,
+                   help=f"the first N scenes of the split (default {max_scenes})")
+    if choose_scenes:
+        p.add_argument("--choose-scenes", type=_positive_int, default=24,
+                       help="the first N of them choose, the rest check the choice (default 24)")
+    p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=64,
+                   help="mesh grid (MISE from 32^3; default 64)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
+    p.add_argument("--out", default=out, help=f"report page to write (default {out})")
+    p.add_argument("--write-weights", default=None, metavar="OUT.safetensors",
+                   help="also write the weights file again with the chosen value(s) in its inference settings")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out or --write-weights")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="rfdnet", description="RfD-Net: semantic instance reconstruction of indoor scans.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=ArgumentParser)
@@ -261,22 +303,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="weights file to write, NAME.safetensors")
     p.add_argument("--mesh-threshold", type=float, default=None, metavar="T",
                    help="occupancy iso-level of the meshes for all classes, in (0, 1) (default: the checkpoint "
-                        "config's; alone, it replaces per-class levels; benchmarks/choose_mesh_threshold.py "
+                        "config's; alone, it replaces per-class levels; `rfdnet tune mesh-threshold` "
                         "picks one on validation)")
     p.add_argument("--class-mesh-thresholds", type=_float_list, default=None, metavar="T1,...,T8",
                    help="one iso-level per class, in the order " + ",".join(CLASS_NAMES)
-                        + " (benchmarks/choose_mesh_threshold.py prints them)")
+                        + " (`rfdnet tune mesh-threshold` prints them)")
     p.add_argument("--mesh-fit-iterations", type=_non_negative_int, default=None, metavar="N",
                    help="iterations of the ICP that fits each mesh to its object's points, moving its box "
                         "(0: none; default: the checkpoint config's)")
     p.add_argument("--mesh-score-distance", type=_non_negative_float, default=None, metavar="METRES",
                    help="weigh each meshed object's score by exp(-d / METRES), d the mean distance from its "
-                        "points to its mesh (0: detection scores; default: the checkpoint config's)")
+                        "points to its mesh (0: detection scores; default: the checkpoint config's; "
+                        "`rfdnet tune score-distance` picks one)")
     p.add_argument("--floor-snap-distance", type=_non_negative_float, default=None, metavar="METRES",
                    help="put the bottom of each placed box that ends within METRES of the scan's floor onto it, "
-                        "its top kept (0: off; default: the checkpoint config's)")
+                        "its top kept (0: off; default: the checkpoint config's; `rfdnet tune floor-snap` "
+                        "picks one)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
+
+    p = sub.add_parser("tune", help="choose a test-time setting of a weights file on validation rooms",
+                       description="Choose a test-time setting of a weights file (its inference settings) on "
+                                   "validation rooms, as the shipped weights' settings were chosen. Each writes a "
+                                   "report page and, with --write-weights, the weights file with the choice.")
+    tune = p.add_subparsers(dest="tune_command", required=True, parser_class=ArgumentParser)
+    p = tune.add_parser("mesh-threshold",
+                        help="the meshes' occupancy iso-level, for all classes and per class: reconstruction "
+                             "IoU at 32^3 of the matched objects")
+    _add_tune_args(p, max_scenes=20, out="docs/results/mesh_threshold.md", choose_scenes=False)
+    p.add_argument("--thresholds", default="0.4,0.5,0.6,0.7,0.8", metavar="T1,T2,...",
+                   help="iso-levels to try, each in (0, 1) (default 0.4,0.5,0.6,0.7,0.8)")
+    p.set_defaults(func=_cmd_tune_mesh_threshold, command_name="tune mesh-threshold")
+    p = tune.add_parser("score-distance",
+                        help="the mesh score distance (scores weighed by mesh agreement): completion mAP")
+    _add_tune_args(p, max_scenes=60, out="docs/results/mesh_score_distance.md", choose_scenes=True)
+    p.add_argument("--scales", default="0,0.06,0.03,0.02,0.01", metavar="METRES,...",
+                   help="scales to try, each >= 0, 0: detection scores (default 0,0.06,0.03,0.02,0.01)")
+    p.set_defaults(func=_cmd_tune_score_distance, command_name="tune score-distance")
+    p = tune.add_parser("floor-snap", help="the floor snap distance of the placed boxes: completion mAP")
+    _add_tune_args(p, max_scenes=60, out="docs/results/floor_snap.md", choose_scenes=True)
+    p.add_argument("--distances", default="0,0.05,0.1,0.2", metavar="METRES,...",
+                   help="distances to try, each >= 0, 0: no snap (default 0,0.05,0.1,0.2)")
+    p.set_defaults(func=_cmd_tune_floor_snap, command_name="tune floor-snap")
 
     p = sub.add_parser("prepare", help="convert a public dataset into a dataset root")
     datasets = p.add_subparsers(dest="dataset", required=True, parser_class=ArgumentParser)
@@ -314,7 +382,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args.func(args)
     except InputError as exc:
-        print(f"rfdnet {args.command}: error: {exc}", file=sys.stderr)
+        # A subcommand of a command group (tune) names itself whole.
+        print(f"rfdnet {getattr(args, 'command_name', args.command)}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("rfdnet: interrupted", file=sys.stderr)

@@ -31,12 +31,9 @@ def test_run_script_lets_other_errors_through():
         run_script(main)
 
 
+# The choose_*.py tools are `rfdnet tune` now: tests/test_tune.py.
 @pytest.mark.parametrize("script, args", [
     ("eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
-    ("choose_mesh_threshold.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
-    ("choose_mesh_score_distance.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
-    ("choose_floor_snap.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
-    ("choose_floor_snap.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--distances", "0,-1"]),
     ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
     ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
@@ -44,7 +41,6 @@ def test_run_script_lets_other_errors_through():
     # flags argparse itself refuses: one line too, not its usage block
     ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
     ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
-    ("choose_floor_snap.py", ["--weights", "w", "--data", "d", "--max-scenes", "many"]),
     ("bench_mesh.py", ["--data", "d"]),
 ])
 def test_a_benchmark_given_a_missing_file_or_a_bad_flag_prints_one_line(script, args, tmp_path):
