@@ -1,4 +1,4 @@
-"""The benchmark scripts answer bad input as the rfdnet commands do: one line, exit code 2."""
+"""The benchmark and tool scripts answer bad input as the rfdnet commands do: one line, exit code 2."""
 
 import subprocess
 import sys
@@ -8,7 +8,7 @@ import pytest
 
 from rfdnet.errors import InputError, run_script
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_run_script_turns_an_input_error_into_one_line_and_exit_2(capsys, monkeypatch):
@@ -33,19 +33,17 @@ def test_run_script_lets_other_errors_through():
 
 # The choose_*.py tools are `rfdnet tune` now: tests/test_tune.py.
 @pytest.mark.parametrize("script, args", [
-    ("eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
-    ("shape_code_sources.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
-    ("box_or_shape.py", ["--weights", "missing.safetensors", "--data", "nowhere"]),
-    ("decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
-    ("shape_step_time.py", ["--data", "nowhere"]),
+    ("tools/eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
+    ("tools/decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
+    ("benchmarks/shape_step_time.py", ["--data", "nowhere"]),
     # flags argparse itself refuses: one line too, not its usage block
-    ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
-    ("eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
-    ("bench_mesh.py", ["--data", "d"]),
+    ("tools/eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
+    ("tools/eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
+    ("benchmarks/bench_mesh.py", ["--data", "d"]),
 ])
 def test_a_benchmark_given_a_missing_file_or_a_bad_flag_prints_one_line(script, args, tmp_path):
-    result = subprocess.run([sys.executable, str(BENCHMARKS / script), *args], capture_output=True, text=True,
+    result = subprocess.run([sys.executable, str(ROOT / script), *args], capture_output=True, text=True,
                             cwd=tmp_path)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
-    assert result.stderr.strip().count("\n") == 0 and result.stderr.startswith(f"{script}: error: ")
+    assert result.stderr.strip().count("\n") == 0 and result.stderr.startswith(f"{Path(script).name}: error: ")

@@ -1,4 +1,4 @@
-"""benchmarks/oracle_shape_init.py: an oracle-trained encoder and decoder put into a network."""
+"""tools/oracle_shape_init.py: an oracle-trained encoder and decoder put into a network."""
 
 import subprocess
 import sys
@@ -11,7 +11,7 @@ from rfdnet.geometry.transforms import scene_to_canonical
 from rfdnet.model.shape import OccupancyDecoder, SkipPropagationEncoder
 from rfdnet.weights import DEFAULT_WEIGHTS, load_weights, read_metadata
 
-SCRIPT = Path(__file__).resolve().parents[1] / "benchmarks" / "oracle_shape_init.py"
+SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "oracle_shape_init.py"
 
 
 def _oracle(config) -> dict:

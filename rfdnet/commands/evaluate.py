@@ -10,16 +10,13 @@ import json
 import os
 import time
 
-from rfdnet.api import Predictor, load_model
-from rfdnet.classes import CLASS_NAMES
-from rfdnet.config import InferenceConfig
+from rfdnet.api import load_model
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.eval.protocol import assemble_metrics, score_split
+from rfdnet.eval.protocol import assemble_metrics, run_fields, score_split
 from rfdnet.eval.report import format_metrics
 from rfdnet.fileio import check_output_file, write_text
 from rfdnet.pipeline import at_resolution
-from rfdnet.weights import DEFAULT_WEIGHTS
 
 
 def evaluate_model(
@@ -48,18 +45,10 @@ def evaluate_model(
     inference = at_resolution(model.inference, resolution)
     scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype)
     metrics = assemble_metrics(scores, ap_mode)
-    metrics.update(run_fields(model, inference, split, weights))
+    metrics.update(run_fields(inference, split, weights, model.precision))
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")
     print(format_metrics(metrics))
     where = f"; wrote {out}" if out is not None else ""
     print(f"{metrics['counts']['scenes']} scenes of {split} in {time.perf_counter() - start:.1f} s{where}")
     return metrics
-
-
-def run_fields(model: Predictor, inference: InferenceConfig, split: str, weights: str | os.PathLike | None) -> dict:
-    """What the metrics document records of the run: split, weights file, mesh grid, decoder
-    precision and the mesh iso-level of each class."""
-    return {"split": split, "weights": str(DEFAULT_WEIGHTS if weights is None else weights),
-            "resolution": inference.mesh_resolution0 * 2**inference.mesh_upsampling_steps,
-            "precision": model.precision, "mesh_thresholds": dict(zip(CLASS_NAMES, inference.class_thresholds()))}

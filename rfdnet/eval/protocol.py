@@ -25,6 +25,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import InferenceConfig
 from rfdnet.data.dataset import prepare_points
 from rfdnet.data.scene import Scene, load_scene, read_split, scene_path
@@ -38,6 +39,7 @@ from rfdnet.eval.reconstruction import FSCORE_RULE, reconstruction_row, reconstr
 from rfdnet.eval.report import map_section
 from rfdnet.model.rfdnet import RfDNet
 from rfdnet.pipeline import detect, reconstruct, refine_boxes
+from rfdnet.weights import DEFAULT_WEIGHTS
 
 # Completion and reconstruction mesh the detections scoring at least this: the ranking below it only
 # extends the precision-recall tail, and meshing every per-class proposal costs minutes per scene.
@@ -147,3 +149,11 @@ def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
                   "completion_voxel_size_m": COMPLETION_VOXEL_SIZE, "meshed_score_floor": MESH_SCORE_FLOOR},
     }
+
+
+def run_fields(inference: InferenceConfig, split: str, weights: str | os.PathLike | None, precision: str) -> dict:
+    """What the metrics document records of the run: split, weights file (None: the shipped one),
+    mesh grid, decoder precision ("fp32" or "bf16") and the mesh iso-level of each class."""
+    return {"split": split, "weights": str(DEFAULT_WEIGHTS if weights is None else weights),
+            "resolution": inference.mesh_resolution0 * 2**inference.mesh_upsampling_steps,
+            "precision": precision, "mesh_thresholds": dict(zip(CLASS_NAMES, inference.class_thresholds()))}

@@ -1,6 +1,6 @@
 """The model card of a shipped weights file, from its training runs and `rfdnet evaluate` outputs.
 
-    python benchmarks/model_card.py --weights rfdnet/weights/rfdnet-synth.safetensors \
+    python tools/model_card.py --weights rfdnet/weights/rfdnet-synth.safetensors \
         --run detection=RUN_DIR:EPOCH --run completion=RUN_DIR:EPOCH --run joint=RUN_DIR:EPOCH \
         --metrics voc07.json --metrics area.json --data-command "..." --command "..." [--command ...] \
         --out rfdnet/weights/rfdnet-synth.md
@@ -16,8 +16,8 @@ import hashlib
 import json
 from pathlib import Path
 
-from rfdnet.classes import CLASS_NAMES
 from rfdnet.errors import ArgumentParser, run_script
+from rfdnet.eval.report import markdown_table
 from rfdnet.fileio import write_text
 from rfdnet.train.metrics_log import read_records
 from rfdnet.weights import read_metadata
@@ -27,33 +27,6 @@ def run_seconds(run_dir: Path, epoch: int) -> tuple[float, int]:
     """Training seconds of epochs 1..epoch of a run, and the optimizer steps they took."""
     records = [r for r in read_records(run_dir / "metrics.jsonl") if r["epoch"] <= epoch]
     return sum(r["seconds"] for r in records), max((r["step"] for r in records), default=0)
-
-
-def table(metrics: dict) -> list[str]:
-    det, comp, rec = metrics["detection"], metrics["completion"], metrics["reconstruction"]
-    lines = [
-        f"AP flavour: **{metrics['ap_mode']}**"
-        + (" (11-point, as RfD-Net's tables)" if metrics["ap_mode"] == "voc07" else " (area under the PR curve)"),
-        "",
-        "| class | detection AP@0.25 | AP@0.5 | completion AP@0.25 | AP@0.5 |",
-        "|---|---:|---:|---:|---:|",
-    ]
-    for name in CLASS_NAMES:
-        if name in det["per_class"]:
-            d, c = det["per_class"][name], comp["per_class"].get(name, {})
-            lines.append(f"| {name} | {d['AP@0.25']:.3f} | {d['AP@0.5']:.3f} | {c.get('AP@0.25', 0):.3f} | "
-                         f"{c.get('AP@0.5', 0):.3f} |")
-    lines.append(f"| **mAP** | **{det['mAP@0.25']:.3f}** | **{det['mAP@0.5']:.3f}** | **{comp['mAP@0.25']:.3f}** | "
-                 f"**{comp['mAP@0.5']:.3f}** |")
-    counts = metrics["counts"]
-    values = ", ".join(f"{k} {'n/a' if rec[k] is None else f'{rec[k]:.3f}'}"
-                       for k in ("iou_16", "iou_32", "iou_64", "chamfer_l1", "fscore"))
-    lines += ["", f"Reconstruction ({counts['reconstructed_objects']} of {counts['gt_objects']} ground-truth objects "
-              f"matched by a same-class detection at box IoU >= 0.5, {counts['scenes']} scenes, meshes at "
-              f"{metrics['resolution']}³): {values}. {metrics['rules']['fscore']}."]
-    if "precision" in metrics:
-        lines += ["", f"Occupancy decoder arithmetic: {metrics['precision']} (`--precision`)."]
-    return lines
 
 
 def main() -> None:
@@ -99,7 +72,8 @@ def main() -> None:
     lines += ["```"] + args.command + ["```", "", "## Scores on the held-out test split", ""]
     for path in args.metrics:
         metrics = json.loads(Path(path).read_text())
-        lines += [f"`rfdnet evaluate` → `{Path(path).name}` (split {metrics['split']}):", ""] + table(metrics) + [""]
+        lines += [f"`rfdnet evaluate` → `{Path(path).name}` (split {metrics['split']}):", "",
+                  *markdown_table(metrics), ""]
     if args.note:
         lines += ["## Notes", ""] + [f"- {note}" for note in args.note] + [""]
     write_text(args.out, "\n".join(lines))

@@ -1,6 +1,6 @@
 """Pictures of predicted against ground-truth meshes in test scenes (for docs/results/shape.md).
 
-    python benchmarks/shape_gallery.py --weights W --data DIR [--scenes 3] [--out docs/images/shape_scenes.png]
+    python tools/shape_gallery.py --weights W --data DIR [--scenes 3] [--out docs/images/shape_scenes.png]
 
 Each row is one test scene: the ground-truth shapes placed by their boxes, then the model's meshes
 (detection score > 0.5) placed by its predicted boxes, both over the scan in grey. Meshes are drawn as shaded
@@ -22,7 +22,7 @@ from rfdnet.classes import CLASS_COLORS, CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, read_split, scene_path  # noqa: E402
 from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
 from rfdnet.fileio import atomic_path  # noqa: E402
-from rfdnet.model.rfdnet import place_mesh  # noqa: E402
+from rfdnet.geometry.transforms import place_mesh  # noqa: E402
 
 LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
 

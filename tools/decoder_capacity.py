@@ -1,6 +1,6 @@
 """How well can the shape branch's encoder and decoder fit the shapes, given the points an oracle gives?
 
-    python benchmarks/decoder_capacity.py --data DIR [--runs partial:128,partial:256,jittered:128,complete:128]
+    python tools/decoder_capacity.py --data DIR [--runs partial:128,partial:256,jittered:128,complete:128]
         [--steps 1000] [--batch 16] [--max-scenes 480] [--out docs/results/decoder_capacity.md]
         [--save ORACLE.pt [--force]]
 
@@ -19,7 +19,7 @@ and reports the occupancy IoU at logit 0 on the validation split's objects, on t
 queries' distribution (half inside, half outside), as training goes. Same optimiser (Adam), rate and
 queries per object for every run (`--runs`, inputs:decoder width); only the decoder width and the
 inputs change. `--save` keeps the trained encoder and decoder of a single run, which
-benchmarks/oracle_shape_init.py puts into a network.
+tools/oracle_shape_init.py puts into a network.
 """
 
 from __future__ import annotations
@@ -167,7 +167,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default="docs/results/decoder_capacity.md")
     parser.add_argument("--save", help="write the trained encoder and decoder here (torch.save; one run only), "
-                                       "e.g. for benchmarks/oracle_shape_init.py")
+                                       "e.g. for tools/oracle_shape_init.py")
     parser.add_argument("--force", action="store_true", help="overwrite --save")
     args = parser.parse_args()
     try:
@@ -181,7 +181,7 @@ def main() -> None:
             raise InputError(f"--save keeps one run's weights: got {len(runs)} runs")
         check_output_file(args.save, args.force)
 
-    command = "python benchmarks/decoder_capacity.py " + " ".join(
+    command = "python tools/decoder_capacity.py " + " ".join(
         f"--{name.replace('_', '-')} {value}" for name, value in vars(args).items() if name not in ("out", "save", "force"))
     header = ["# Encoder and decoder on oracle inputs", "", f"`{command}`", "",
               f"Encoder hidden {args.encoder_hidden}, code {args.code_dim}, {args.num_points} input points per object, "

@@ -2,7 +2,7 @@
 ground-truth mesh placed by its box, coloured by where its shape came from.
 
     rfdnet synth --out data/mixed_demo --scenes 3 --seed 7 --shape-library data/cad_lib --cad-fraction 0.5
-    python benchmarks/render_mixed_room.py --data data/mixed_demo --scene synth_00001 --out docs/images/mixed_room.png
+    python tools/render_mixed_room.py --data data/mixed_demo --scene synth_00001 --out docs/images/mixed_room.png
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 from rfdnet.classes import CLASS_NAMES  # noqa: E402
 from rfdnet.data.scene import load_scene, load_shape_mesh, scene_path  # noqa: E402
 from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
-from rfdnet.model.rfdnet import place_mesh  # noqa: E402
+from rfdnet.geometry.transforms import place_mesh  # noqa: E402
 
 COLORS = {"procedural": (0.93, 0.55, 0.2), "cad": (0.25, 0.5, 0.85)}
 

@@ -1,6 +1,6 @@
 """Detection mAP of a checkpoint's detector on a split, both AP flavours, and the run's learning curve.
 
-    python benchmarks/eval_detection.py --checkpoint runs/det-small/best.pt --data data/synth200 \
+    python tools/eval_detection.py --checkpoint runs/det-small/best.pt --data data/synth200 \
         --split test --run runs/det-small --report docs/results/detection.md
 
 Detections are VoteNet's evaluation set (per-class proposals after 3D NMS at IoU 0.25); points are
@@ -18,12 +18,13 @@ import torch
 
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.config import RfDNetConfig, config_from_dict
-from rfdnet.api import prepare_points
+from rfdnet.data.dataset import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.fileio import write_text
-from rfdnet.model.detector import VoteNetDetector, postprocess
+from rfdnet.model.detector import VoteNetDetector
+from rfdnet.pipeline import detect
 from rfdnet.train.checkpoint import load_checkpoint
 from rfdnet.train.metrics_log import read_records
 
@@ -54,7 +55,7 @@ def main() -> None:
         for index, scene_id in enumerate(scene_ids):
             scene = load_scene(scene_path(args.data, scene_id))
             points = prepare_points(scene.points, config, seed=index)
-            predictions.append(postprocess(model(points), nms_iou=config.detector.nms_iou, per_class=True)[0])
+            predictions.append(detect(model(points), nms_iou=config.detector.nms_iou, per_class=True)[0])
             truths.append({"boxes": scene.boxes, "classes": scene.box_classes})
     seconds = (time.perf_counter() - start) / len(scene_ids)
     results = {mode: evaluate_detections(predictions, truths, (0.25, 0.5), mode) for mode in ("voc07", "area")}
@@ -73,7 +74,7 @@ def main() -> None:
         f"({len(scene_ids)} scenes). Command:",
         "",
         "```",
-        f"python benchmarks/eval_detection.py --checkpoint {args.checkpoint} --data {args.data} --split {args.split} "
+        f"python tools/eval_detection.py --checkpoint {args.checkpoint} --data {args.data} --split {args.split} "
         f"--run {args.run} --report {args.report}",
         "```",
         "",

@@ -1,8 +1,8 @@
 """A network whose shape encoder and decoder start from ones trained on oracle inputs.
 
-    python benchmarks/oracle_shape_init.py --weights W --oracle ORACLE.pt --out INIT.safetensors [--force]
+    python tools/oracle_shape_init.py --weights W --oracle ORACLE.pt --out INIT.safetensors [--force]
 
-`benchmarks/decoder_capacity.py --save ORACLE.pt` trains an encoder (points only) and a decoder
+`tools/decoder_capacity.py --save ORACLE.pt` trains an encoder (points only) and a decoder
 (z = 0) on ground-truth objects in a box's frame. This writes a copy of the network in `--weights`
 with those two put in, for `rfdnet train --stage completion --init INIT.safetensors`:
 - the encoder's first layer takes the oracle's weights on the xyz columns and zeros on the proposal
@@ -47,7 +47,7 @@ def transplant(network: torch.nn.Module, oracle: dict) -> None:
 def main() -> None:
     parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True, help="the network to start from (.safetensors)")
-    parser.add_argument("--oracle", required=True, help="benchmarks/decoder_capacity.py --save output")
+    parser.add_argument("--oracle", required=True, help="tools/decoder_capacity.py --save output")
     parser.add_argument("--out", required=True)
     parser.add_argument("--force", action="store_true")
     args = parser.parse_args()

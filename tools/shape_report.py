@@ -1,11 +1,11 @@
 """docs/results/shape.md: the paper's tables for our models, from `eval_model.py` outputs.
 
-    python benchmarks/shape_report.py --without-joint PREFIX_A --with-joint PREFIX_B \
+    python tools/shape_report.py --without-joint PREFIX_A --with-joint PREFIX_B \
         --made-with "..." [--picture docs/images/shape_scenes.png] [--report docs/results/shape.md]
 
-PREFIX_A / PREFIX_B are the --out-prefix of benchmarks/eval_model.py runs (PREFIX.voc07.json and
+PREFIX_A / PREFIX_B are the --out-prefix of tools/eval_model.py runs (PREFIX.voc07.json and
 PREFIX.area.json): the model after detection + completion ("w/o joint") and after the joint stage.
-Without PREFIX_A, `--without-joint-detection JSON` (the line benchmarks/eval_detection.py prints for
+Without PREFIX_A, `--without-joint-detection JSON` (the line tools/eval_detection.py prints for
 the frozen detector the completion stage used) gives the w/o-joint detection row alone.
 """
 
@@ -107,7 +107,7 @@ def main() -> None:
         rel = Path(args.picture).relative_to("docs") if args.picture.startswith("docs/") else Path(args.picture)
         lines += ["", "## Predicted against ground-truth meshes", "",
                   "Left: ground-truth shapes placed by their boxes; right: the w/ joint model's meshes (score > 0.5) "
-                  "placed by its predicted boxes (`benchmarks/shape_gallery.py`).", "",
+                  "placed by its predicted boxes (`tools/shape_gallery.py`).", "",
                   f"![predicted and ground-truth meshes](../{rel})"]
     if args.note:
         lines += ["", "## Notes", ""] + [f"- {note}" for note in args.note]
