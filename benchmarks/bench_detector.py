@@ -12,14 +12,15 @@ import platform
 
 import torch
 
-from timing import best_seconds
+from _common import best_seconds
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.errors import ArgumentParser, run_script
-from rfdnet.model.detector import VoteNetDetector, postprocess
 from rfdnet.fileio import write_text
+from rfdnet.model.detector import VoteNetDetector
 from rfdnet.model.losses import detection_loss
+from rfdnet.pipeline import detect
 
 
 def main() -> None:
@@ -50,7 +51,7 @@ def main() -> None:
             @torch.no_grad()
             def infer() -> None:
                 model.eval()
-                postprocess(model(batch["points"][:1]), nms_iou=config.detector.nms_iou)
+                detect(model(batch["points"][:1]), nms_iou=config.detector.nms_iou)
 
             rows.append((name, points, best_seconds(step, args.repeats), best_seconds(infer, args.repeats)))
             print(rows[-1])

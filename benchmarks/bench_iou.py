@@ -6,7 +6,7 @@ Usage: .venv/bin/python benchmarks/bench_iou.py   -> a markdown table on stdout.
 from __future__ import annotations
 
 import numpy as np
-from timing import best_seconds
+from _common import best_seconds
 
 from rfdnet.classes import NUM_CLASSES
 from rfdnet.errors import run_script

@@ -20,14 +20,15 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from rfdnet.api import DEFAULT_SCORE_THRESHOLD, prepare_points
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD
 from rfdnet.classes import CLASS_NAMES
+from rfdnet.data.dataset import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
-from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import write_text
+from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
-from rfdnet.model.detector import decode_boxes, postprocess
+from rfdnet.pipeline import detect, mesh_levels, shape_codes
 from rfdnet.weights import load_weights
 
 SURFACE_SAMPLES = 20_000
@@ -63,22 +64,22 @@ def main() -> None:
     parser.add_argument("--report", default="docs/results/mesh.md")
     args = parser.parse_args()
     network = load_weights(args.weights).eval()
-    sc = network.config.shape
+    sc, inference = network.config.shape, network.config.inference
 
     fields, low_fields = [], []  # (field fn, number of objects), float32 and bfloat16 decoder
     for index, scene_id in enumerate(read_split(args.data, "test")[:args.scenes]):
         points = prepare_points(load_scene(scene_path(args.data, scene_id)).points, network.config, seed=index)
         with torch.no_grad():
             out = network.detector(points)
-        proposals = postprocess(out, nms_iou=network.config.detector.nms_iou, per_class=False,
-                                score_threshold=DEFAULT_SCORE_THRESHOLD)[0]["proposals"]
-        if len(proposals):
-            # As reconstruct does: each object's iso-level (that of its class) moved to logit 0.
-            levels = network.mesh_levels(out["sem_cls_scores"][0], proposals)
-            for dtype, group in ((torch.float32, fields), (torch.bfloat16, low_fields)):
-                _, field = network.occupancy_fields(points, decode_boxes(out), out["proposal_features"], proposals,
-                                                    dtype)
-                group.append((lambda p, o, field=field, levels=levels: field(p, o) - levels[o], len(proposals)))
+            proposals = detect(out, nms_iou=network.config.detector.nms_iou, per_class=False,
+                               score_threshold=DEFAULT_SCORE_THRESHOLD)[0].proposals
+            if len(proposals):
+                # As rfdnet.pipeline.reconstruct does: each object's iso-level (that of its class) moved to logit 0.
+                levels = mesh_levels(out["sem_cls_scores"][0], proposals, inference)
+                _, encoded = shape_codes(network, points, out, 0, proposals)
+                for dtype, group in ((torch.float32, fields), (torch.bfloat16, low_fields)):
+                    field = network.decoder_field(encoded["code"][0], dtype)
+                    group.append((lambda p, o, field=field, levels=levels: field(p, o) - levels[o], len(proposals)))
     objects = sum(n for _, n in fields)
     if not objects:
         raise InputError("no detections above the score threshold in these scenes")
@@ -86,13 +87,13 @@ def main() -> None:
     def extract(fn, n: int, steps: int):
         """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
         def run():
-            grid, queries = mise_grid(fn, n, sc.mesh_resolution0, steps)
+            grid, queries = mise_grid(fn, n, inference.mesh_resolution0, steps)
             return grid, queries, [grid_to_mesh(v) for v in grid.numpy()]
         return timed(run)
 
     rows, low_rows = [], []
     for steps in range(3):
-        resolution = sc.mesh_resolution0 * 2**steps
+        resolution = inference.mesh_resolution0 * 2**steps
         mise_s = dense_s = mise_q = dense_q = low_s = 0.0
         ious, low_ious, gaps, floors = [], [], [], []
         for (field, n), (low_field, _) in zip(fields, low_fields):
@@ -126,7 +127,7 @@ def main() -> None:
         f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
         f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
         f"{sc.decoder_blocks} CBN blocks, folded eval path), each at the weights' iso-level of its class "
-        f"({', '.join(f'{n} {t}' for n, t in zip(CLASS_NAMES, sc.class_thresholds()))}). "
+        f"({', '.join(f'{n} {t}' for n, t in zip(CLASS_NAMES, inference.class_thresholds()))}). "
         "Seconds include marching cubes. IoU: the occupied points (above the level) of the MISE grid against "
         "those of the dense grid, per object.",
         "",

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 import trimesh
 from scipy.spatial import cKDTree
-from timing import median_seconds
+from _common import median_seconds
 
 from rfdnet.errors import run_script
 from rfdnet.fileio import write_text

@@ -29,9 +29,10 @@ import tempfile
 
 import numpy as np
 import torch
-from timing import median_seconds
+from _common import median_seconds
 
-from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model, prepare_points
+from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model
+from rfdnet.data.dataset import prepare_points
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, run_script

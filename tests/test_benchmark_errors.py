@@ -35,7 +35,7 @@ def test_run_script_lets_other_errors_through():
 @pytest.mark.parametrize("script, args", [
     ("tools/eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
     ("tools/decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),
-    ("benchmarks/shape_step_time.py", ["--data", "nowhere"]),
+    ("benchmarks/bench_shape_step.py", ["--data", "nowhere"]),
     # flags argparse itself refuses: one line too, not its usage block
     ("tools/eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--mise-start", "48"]),
     ("tools/eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),

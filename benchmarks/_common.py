@@ -1,4 +1,5 @@
-"""Timing shared by the benchmarks: wall seconds of a call, warmed up, over repeats."""
+"""What the benchmarks share (imported as `_common`, the scripts' own folder being on sys.path):
+wall seconds of a call, warmed up, over repeats."""
 
 from __future__ import annotations
 

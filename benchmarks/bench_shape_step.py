@@ -1,6 +1,6 @@
 """Seconds per completion-stage training step at cpu-small's shape-branch sizes and at the paper's.
 
-    python benchmarks/shape_step_time.py --data DIR [--config configs/cpu-small-completion-mixed3000.yaml] [--steps 4]
+    python benchmarks/bench_shape_step.py --data DIR [--config configs/cpu-small-completion-mixed3000.yaml] [--steps 4]
 
 The same config twice: as it is, and with the shape branch at the paper's sizes (N_d 10 proposals,
 1024 grouped points, 512-d code, encoder and decoder width 256, 2048 queries per object). Each
@@ -16,7 +16,7 @@ import statistics
 
 import torch
 
-from timing import time_calls
+from _common import time_calls
 
 from rfdnet.config import load_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
