@@ -59,7 +59,7 @@ def test_a_choice_runs_on_tiny_weights_and_writes_its_page_and_weights(tmp_path,
     assert "1/2 room0" in printed and "2/2 room1" in printed
     page = out.read_text()
     assert page.startswith("# The ") and f"`rfdnet tune {command} --weights {weights} --data {data} --split val " \
-                                           f"--max-scenes 60 --choose-scenes 1 --resolution 32 {flag} {values}`" in page
+                                           f"--max-scenes 60 --choose-scenes 1 --resolution 32 {flag} {values} --out {out}`" in page
     assert "| rooms 1-1 | rooms 2-2 | all 2 |" in page and "(chosen)" in page
     chosen = _chosen(printed)
     assert f"--{field.replace('_', '-')} {chosen:g}`" in page
@@ -104,6 +104,7 @@ def test_mesh_threshold_chooses_the_level_of_the_best_iou_overall_and_per_class(
     assert f"chosen 0.5, per class {per_class}; wrote {out}" in capsys.readouterr().out
     page = out.read_text()
     assert page.startswith("# The mesh threshold, chosen on validation\n\n`rfdnet tune mesh-threshold --weights ")
+    assert f"--resolution 32 --thresholds 0.3,0.5,0.7 --out {out}` (" in page
     assert "| threshold | IoU 32³ | matched | table (2) | chair (2) |" in page and "| 0.5 (chosen) |" in page
     assert "--mesh-threshold 0.5 --class-mesh-thresholds 0.7,0.5,0.5,0.5,0.5,0.5,0.5,0.5`" in page
     inference = load_weights(written).config.inference

@@ -62,11 +62,13 @@ def _check_outputs(out: PathLike, write_weights: PathLike | None, force: bool) -
             raise InputError(f"{out}: named by both --out and --write-weights")
 
 
-def _command(name: str, flags: dict[str, object], device: str, precision: str) -> str:
-    """The command line a page shows, flags at their values (device and precision when not the defaults)."""
+def _command(name: str, flags: dict[str, object], device: str, precision: str, out: PathLike) -> str:
+    """The command line a page shows, the one that writes it again: flags at their values, device and
+    precision when not the defaults, --out last."""
     extra = {"--device": device} if device != "cpu" else {}
     extra |= {"--precision": precision} if precision != "auto" else {}
-    return " ".join([f"rfdnet tune {name}", *(f"{flag} {value}" for flag, value in (flags | extra).items())])
+    flags = flags | extra | {"--out": out}
+    return " ".join([f"rfdnet tune {name}", *(f"{flag} {value}" for flag, value in flags.items())])
 
 
 def _write_weights(weights: PathLike, out: PathLike | None, inference: InferenceConfig, what: str) -> None:
@@ -98,7 +100,7 @@ def tune_mesh_threshold(weights: PathLike, data: PathLike, split: str = "val", m
     choice = choose_thresholds(results)
     command = _command("mesh-threshold", {"--weights": weights, "--data": data, "--split": split,
                                           "--max-scenes": max_scenes, "--resolution": resolution,
-                                          "--thresholds": thresholds}, device, precision)
+                                          "--thresholds": thresholds}, device, precision, out)
     write_text(out, "\n".join(threshold_report(results, choice, command, split, resolution, len(scene_ids),
                                                time.perf_counter() - start, model.precision)) + "\n")
     print(f"chosen {choice.best}, per class {choice.per_class}; wrote {out}")
@@ -125,7 +127,7 @@ def tune_score_distance(weights: PathLike, data: PathLike, split: str = "val", m
                                  model.decoder_dtype, _progress)
     results = {s: split_maps(rooms, choose_scenes, s) for s in settings}
     command = _command("score-distance", _choice_flags(weights, data, split, max_scenes, choose_scenes, resolution)
-                       | {"--scales": scales}, device, precision)
+                       | {"--scales": scales}, device, precision, out)
     return _write_choice(model, command, "The mesh score distance", split, resolution, choose_scenes,
                          "each meshed detection's score multiplied by exp(-d / scale), d the mean distance from its "
                          "object's points to its mesh", results, ("scale (m)", "detection scores"),
@@ -149,7 +151,7 @@ def tune_floor_snap(weights: PathLike, data: PathLike, split: str = "val", max_s
                              model.decoder_dtype, _progress)
     results = {t: split_maps(r, choose_scenes, 0.0) for t, r in rooms.items()}
     command = _command("floor-snap", _choice_flags(weights, data, split, max_scenes, choose_scenes, resolution)
-                       | {"--distances": distances}, device, precision)
+                       | {"--distances": distances}, device, precision, out)
     return _write_choice(model, command, "The floor snap distance", split, resolution, choose_scenes,
                          "each placed box whose bottom ends within the distance of the scan's floor made to end on "
                          "it, its top kept", results, ("distance (m)", "no snap"), "floor_snap_distance",
