@@ -1,6 +1,6 @@
 """Seconds per completion-stage training step at cpu-small's shape-branch sizes and at the paper's.
 
-    python benchmarks/bench_shape_step.py --data DIR [--config configs/cpu-small-completion-mixed3000.yaml] [--steps 4]
+    python benchmarks/bench_shape_step.py --data DIR [--config recipes/rfdnet-synth/completion-mixed3000.yaml] [--steps 4]
 
 The same config twice: as it is, and with the shape branch at the paper's sizes (N_d 10 proposals,
 1024 grouped points, 512-d code, encoder and decoder width 256, 2048 queries per object). Each
@@ -46,7 +46,7 @@ def step_seconds(config, data: str, steps: int) -> tuple[list[float], int]:
 def main() -> None:
     parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
-    parser.add_argument("--config", default="configs/cpu-small-completion-mixed3000.yaml")
+    parser.add_argument("--config", default="recipes/rfdnet-synth/completion-mixed3000.yaml")
     parser.add_argument("--steps", type=int, default=4)
     args = parser.parse_args()
     torch.manual_seed(0)

@@ -1,7 +1,7 @@
 """How well can the shape branch's encoder and decoder fit the shapes, given the points an oracle gives?
 
     python tools/decoder_capacity.py --data DIR [--runs partial:128,partial:256,jittered:128,complete:128]
-        [--steps 1000] [--batch 16] [--max-scenes 480] [--out docs/results/decoder_capacity.md]
+        [--steps 1000] [--batch 16] [--max-scenes 480] [--out runs/decoder_capacity.md]
         [--save ORACLE.pt [--force]]
 
 RfD-Net's shape branch sees each object through its detection: the cluster points in the proposal's
@@ -165,7 +165,7 @@ def main() -> None:
     parser.add_argument("--lr-step", type=int, default=0, help="halve the rate every this many steps (0: never)")
     parser.add_argument("--max-scenes", type=int, default=480, help="training rooms (validation: a quarter)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="docs/results/decoder_capacity.md")
+    parser.add_argument("--out", default="runs/decoder_capacity.md")
     parser.add_argument("--save", help="write the trained encoder and decoder here (torch.save; one run only), "
                                        "e.g. for tools/oracle_shape_init.py")
     parser.add_argument("--force", action="store_true", help="overwrite --save")

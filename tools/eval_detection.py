@@ -1,7 +1,7 @@
 """Detection mAP of a checkpoint's detector on a split, both AP flavours, and the run's learning curve.
 
     python tools/eval_detection.py --checkpoint runs/det-small/best.pt --data data/synth200 \
-        --split test --run runs/det-small --report docs/results/detection.md
+        --split test --run runs/det-small --report runs/detection.md
 
 Detections are VoteNet's evaluation set (per-class proposals after 3D NMS at IoU 0.25); points are
 the config's num_points drawn with seed = scene index, as `rfdnet evaluate` draws them.
@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--data", required=True)
     parser.add_argument("--split", default="test")
     parser.add_argument("--run", required=True, help="run directory with metrics.jsonl and curves.png")
-    parser.add_argument("--report", default="docs/results/detection.md")
+    parser.add_argument("--report", default="runs/detection.md")
     parser.add_argument("--made-with", action="append", default=[],
                         help="a command that made the data or the run, listed in the report (repeatable)")
     args = parser.parse_args()

@@ -1,17 +1,22 @@
 """docs/results/shape.md: the paper's tables for our models, from `eval_model.py` outputs.
 
-    python tools/shape_report.py --without-joint PREFIX_A --with-joint PREFIX_B \
-        --made-with "..." [--picture docs/images/shape_scenes.png] [--report docs/results/shape.md]
+    python tools/shape_report.py [--without-joint PREFIX_A] --with-joint PREFIX_B \
+        --made-with "python tools/eval_model.py ..." [--picture docs/images/shape_scenes.png] \
+        [--report docs/results/shape.md]
 
 PREFIX_A / PREFIX_B are the --out-prefix of tools/eval_model.py runs (PREFIX.voc07.json and
 PREFIX.area.json): the model after detection + completion ("w/o joint") and after the joint stage.
 Without PREFIX_A, `--without-joint-detection JSON` (the line tools/eval_detection.py prints for
-the frozen detector the completion stage used) gives the w/o-joint detection row alone.
+the frozen detector the completion stage used) gives the w/o-joint detection row alone. The page
+opens with the --made-with commands and this script's own command line; the weights, data and split
+it names are read from the first --made-with line.
 """
 
 from __future__ import annotations
 
 import json
+import shlex
+import sys
 from pathlib import Path
 
 from rfdnet.classes import CLASS_NAMES
@@ -23,6 +28,12 @@ TARGETS = {"completion mAP@0.5 (VOC07)": 0.45, "reconstruction IoU at 32³": 0.6
 
 def load(prefix: str) -> dict[str, dict]:
     return {mode: json.loads(Path(f"{prefix}.{mode}.json").read_text()) for mode in ("voc07", "area")}
+
+
+def _flag(command: str, flag: str, default: str) -> str:
+    """The value of `flag` in a command line, or `default` when it is not there."""
+    words = shlex.split(command)
+    return words[words.index(flag) + 1] if flag in words[:-1] else default
 
 
 def main() -> None:
@@ -39,19 +50,29 @@ def main() -> None:
     if args.without_joint:
         models = {"w/o joint": load(args.without_joint)} | models
     first = models["w/ joint"]["voc07"]
+    made_with = args.made_with.splitlines()
+    own = " ".join(["python tools/shape_report.py", *map(shlex.quote, sys.argv[1:])])
+    weights = _flag(made_with[0], "--weights", "the weights")
+    data, split = _flag(made_with[0], "--data", "the dataset"), _flag(made_with[0], "--split", "test")
+    if args.without_joint:
+        models_text = ("\"w/o joint\" is detection pretraining then the completion stage (detector frozen); "
+                       "\"w/ joint\" adds the end-to-end stage (paper Eq. 3).")
+    else:
+        models_text = ("\"w/ joint\" is the weights named above: their stages include the end-to-end stage (paper "
+                       "Eq. 3); the test-time settings are the ones stored in them.")
     lines = [
-        "# Semantic instance reconstruction on synthetic rooms (`configs/cpu-small*.yaml`)",
-        "",
-        f"Test split of the dataset, {first['counts']['scenes']} scenes, {first['counts']['gt_objects']} ground-truth "
-        f"objects; meshes at {first['resolution']}³ (MISE from 32³). Made with:",
+        f"# Semantic instance reconstruction: `{weights}` on the {split} split",
         "",
         "```",
-        *args.made_with.splitlines(),
+        *made_with,
+        own,
         "```",
         "",
-        "\"w/o joint\" is detection pretraining then the completion stage (detector frozen); \"w/ joint\" adds "
-        "the end-to-end stage (paper Eq. 3). VOC07 is the 11-point AP of RfD-Net's tables; area AP is "
-        "VoteNet's and mmdetection3d's.",
+        f"`{weights}` on the {split} split of {data}, {first['counts']['scenes']} scenes, "
+        f"{first['counts']['gt_objects']} ground-truth objects; meshes at {first['resolution']}³ (MISE from 32³).",
+        "",
+        f"{models_text} Decoder {'float32' if first['precision'] == 'fp32' else first['precision']}. VOC07 is the "
+        "11-point AP of RfD-Net's tables; area AP is VoteNet's and mmdetection3d's.",
         "",
         "## Detection and completion (paper Tables 1-2)",
         "",
@@ -106,8 +127,9 @@ def main() -> None:
     if args.picture:
         rel = Path(args.picture).relative_to("docs") if args.picture.startswith("docs/") else Path(args.picture)
         lines += ["", "## Predicted against ground-truth meshes", "",
-                  "Left: ground-truth shapes placed by their boxes; right: the w/ joint model's meshes (score > 0.5) "
-                  "placed by its predicted boxes (`tools/shape_gallery.py`).", "",
+                  "Left: ground-truth shapes placed by their boxes; right: the w/ joint model's meshes (detection score "
+                  "> 0.5) as the pipeline places them with the weights' test-time settings (`tools/shape_gallery.py`).",
+                  "",
                   f"![predicted and ground-truth meshes](../{rel})"]
     if args.note:
         lines += ["", "## Notes", ""] + [f"- {note}" for note in args.note]

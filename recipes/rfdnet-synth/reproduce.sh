@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# How rfdnet/weights/rfdnet-synth.safetensors (sha256 8bf8fb40...) was trained: every stage, in the
+# How rfdnet/weights/rfdnet-synth.safetensors (sha256 537c244e...) was trained: every stage, in the
 # order it ran, on 2 CPU cores (11.55 h of training, 2.2 h more for the two oracle runs).
 # Run from anywhere; it works in the repository root and writes data/ and runs/ there.
 # The YAML files beside this script are the stage configs, one level above configs/cpu-small.yaml.
