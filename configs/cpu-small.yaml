@@ -18,7 +18,7 @@ train:
   val_every: 5
   num_workers: 1                         # 2 cores: one loader process keeps up with the model
 # The shape branch at a quarter of the paper's width, so that a completion step of 8 scenes takes
-# about 2.5 s on 2 cores (the paper's sizes: 48 s; benchmarks/shape_step_time.py): half the cluster
+# about 2.5 s on 2 cores (the paper's sizes: 48 s; benchmarks/bench_shape_step.py): half the cluster
 # points, the proposals kept per scene (N_d), the training queries and the code size; half-width
 # encoder and decoder.
 shape:

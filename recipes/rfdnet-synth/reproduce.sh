@@ -109,7 +109,6 @@ rfdnet export-weights runs/completion-mixed3000/last.pt --out runs/rfdnet-synth.
 
 # --- Scores on the held-out test split (mixed150's 15 test rooms), and their page ------------------
 python tools/eval_model.py --weights runs/rfdnet-synth.safetensors --data data/mixed150 --split test --precision fp32 --out-prefix docs/results/eval/rfdnet-synth-mixed150-test
-MADE='python tools/eval_model.py --weights rfdnet/weights/rfdnet-synth.safetensors --data data/mixed150 --split test --precision fp32 --out-prefix docs/results/eval/rfdnet-synth-mixed150-test
-python tools/shape_report.py --with-joint docs/results/eval/rfdnet-synth-mixed150-test --picture docs/images/shape_scenes.png --made-with "these two lines"'
-python tools/shape_report.py --with-joint docs/results/eval/rfdnet-synth-mixed150-test --picture docs/images/shape_scenes.png --made-with "$MADE"
+python tools/shape_report.py --with-joint docs/results/eval/rfdnet-synth-mixed150-test --picture docs/images/shape_scenes.png \
+    --made-with "python tools/eval_model.py --weights rfdnet/weights/rfdnet-synth.safetensors --data data/mixed150 --split test --precision fp32 --out-prefix docs/results/eval/rfdnet-synth-mixed150-test"
 # To ship: cp runs/rfdnet-synth.safetensors rfdnet/weights/rfdnet-synth.safetensors

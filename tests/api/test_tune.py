@@ -15,7 +15,7 @@ from rfdnet.eval.tuning import predicted_meshes
 from rfdnet.geometry.transforms import place_mesh
 from rfdnet.pipeline import at_resolution
 from rfdnet.weights import load_weights
-from test_api import write_dataset, write_tiny_weights
+from tests.api.test_api import write_dataset, write_tiny_weights
 
 
 @pytest.fixture
