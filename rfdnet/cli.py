@@ -330,18 +330,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = tune.add_parser("mesh-threshold",
                         help="the meshes' occupancy iso-level, for all classes and per class: reconstruction "
                              "IoU at 32^3 of the matched objects")
-    _add_tune_args(p, max_scenes=20, out="docs/results/mesh_threshold.md", choose_scenes=False)
+    _add_tune_args(p, max_scenes=20, out="runs/tune-mesh-threshold.md", choose_scenes=False)
     p.add_argument("--thresholds", default="0.4,0.5,0.6,0.7,0.8", metavar="T1,T2,...",
                    help="iso-levels to try, each in (0, 1) (default 0.4,0.5,0.6,0.7,0.8)")
     p.set_defaults(func=_cmd_tune_mesh_threshold, command_name="tune mesh-threshold")
     p = tune.add_parser("score-distance",
                         help="the mesh score distance (scores weighed by mesh agreement): completion mAP")
-    _add_tune_args(p, max_scenes=60, out="docs/results/mesh_score_distance.md", choose_scenes=True)
+    _add_tune_args(p, max_scenes=60, out="runs/tune-score-distance.md", choose_scenes=True)
     p.add_argument("--scales", default="0,0.06,0.03,0.02,0.01", metavar="METRES,...",
                    help="scales to try, each >= 0, 0: detection scores (default 0,0.06,0.03,0.02,0.01)")
     p.set_defaults(func=_cmd_tune_score_distance, command_name="tune score-distance")
     p = tune.add_parser("floor-snap", help="the floor snap distance of the placed boxes: completion mAP")
-    _add_tune_args(p, max_scenes=60, out="docs/results/floor_snap.md", choose_scenes=True)
+    _add_tune_args(p, max_scenes=60, out="runs/tune-floor-snap.md", choose_scenes=True)
     p.add_argument("--distances", default="0,0.05,0.1,0.2", metavar="METRES,...",
                    help="distances to try, each >= 0, 0: no snap (default 0,0.05,0.1,0.2)")
     p.set_defaults(func=_cmd_tune_floor_snap, command_name="tune floor-snap")

@@ -82,7 +82,7 @@ class DataConfig:
 
 @dataclass
 class ShapeConfig:
-    """Spatial transformer and shape generator (paper §3.2-3.3, Appendix A.2-A.3, Eq. 3-4)."""
+    """Spatial transformer and shape generator (paper §3.2-3.3, Appendix A.2-A.3, Eq. 3)."""
 
     num_proposals: int = 10  # N_d, objectness dropout in training (§3.2)
     group_radius: float = 1.0  # r of group & align

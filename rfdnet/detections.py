@@ -44,13 +44,19 @@ class DetectedObject:
         box = np.asarray(get("box"), dtype=np.float64).reshape(-1)
         if box.shape != (7,):
             raise ValueError(f"box must have 7 numbers, got {box.shape}")
-        class_id = int(get("class_id"))
-        if not 0 <= class_id < NUM_CLASSES:
-            raise ValueError(f"class_id {class_id} outside 0..{NUM_CLASSES - 1}")
+        class_id = check_class_id(get("class_id"))
         score = float(get("score"))
         detection_score = get("detection_score")
         return cls(CLASS_NAMES[class_id], class_id, score, box, as_mesh(get("mesh")),
                    score if detection_score is None else float(detection_score))
+
+
+def check_class_id(value: Any) -> int:
+    """`value` as a class id; ValueError outside 0..NUM_CLASSES-1."""
+    class_id = int(value)
+    if not 0 <= class_id < NUM_CLASSES:
+        raise ValueError(f"class_id {class_id} outside 0..{NUM_CLASSES - 1}")
+    return class_id
 
 
 def as_mesh(mesh: trimesh.Trimesh | tuple[np.ndarray, np.ndarray] | None) -> trimesh.Trimesh | None:

@@ -86,7 +86,7 @@ def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = 
 
 def shape_codes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], scene: int, proposals: np.ndarray,
                 refine_boxes: bool = True) -> tuple[np.ndarray, dict[str, Tensor]]:
-    """Some proposals of one scene through group & align and skip propagation (paper Eq. 1-3).
+    """Some proposals of one scene through group & align and skip propagation (paper Eq. 1-2, §3.3).
 
     points: (B, N, 3 + F); outputs: the detector's on them; scene: which of the B; proposals: (P,)
     indices into its K proposals -> (their boxes (P, 7) float32, corrected by the box refiner when

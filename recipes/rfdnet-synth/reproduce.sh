@@ -83,10 +83,10 @@ rfdnet export-weights runs/refine-joint-oracle-ft/last.pt --out runs/refine-join
 # Mesh fit: 15 iterations of trimmed ICP (chosen on 12 validation rooms by a scratch script).
 rfdnet export-weights runs/refine-joint-oracle-ft-tc.safetensors --out runs/refine-joint-oracle-ft-tc-fit.safetensors --mesh-fit-iterations 15
 # Scores weighed by mesh agreement: chose 0.04 (docs/results/mesh_score_distance.md).
-rfdnet tune score-distance --weights runs/refine-joint-oracle-ft-tc-fit.safetensors --data data/mixed600 --split val --max-scenes 60 --choose-scenes 24 --resolution 64 --scales 0,0.06,0.04,0.03,0.02,0.015,0.01,0.005 --out docs/results/mesh_score_distance.md
+rfdnet tune score-distance --weights runs/refine-joint-oracle-ft-tc-fit.safetensors --data data/mixed600 --split val --max-scenes 60 --choose-scenes 24 --resolution 64 --scales 0,0.06,0.04,0.03,0.02,0.015,0.01,0.005 --out docs/results/mesh_score_distance.md --force
 rfdnet export-weights runs/refine-joint-oracle-ft-tc-fit.safetensors --out runs/refine-joint-oracle-ft-tc-fit-score.safetensors --mesh-score-distance 0.04
 # Floor snap: chose 0.1 (docs/results/floor_snap.md).
-rfdnet tune floor-snap --weights runs/refine-joint-oracle-ft-tc-fit-score.safetensors --data data/mixed600 --split val --max-scenes 60 --choose-scenes 24 --resolution 64 --distances 0,0.05,0.1,0.2 --out docs/results/floor_snap.md
+rfdnet tune floor-snap --weights runs/refine-joint-oracle-ft-tc-fit-score.safetensors --data data/mixed600 --split val --max-scenes 60 --choose-scenes 24 --resolution 64 --distances 0,0.05,0.1,0.2 --out docs/results/floor_snap.md --force
 rfdnet export-weights runs/refine-joint-oracle-ft-tc-fit-score.safetensors --out runs/refine-joint-oracle-ft-tc-fit-score-floor.safetensors --floor-snap-distance 0.1
 
 # --- The second oracle-initialised shape branch (18000-step oracle) ------------------------------
@@ -96,9 +96,9 @@ rfdnet train --config $R/completion-oracle.yaml --stage completion --init runs/o
 rfdnet export-weights runs/completion-oracle-long/last.pt --out runs/oracle-long-ft.safetensors
 rfdnet train --config $R/joint-oracle.yaml --stage joint --init runs/oracle-long-ft.safetensors --data data/mixed600 --out runs/joint-oracle-long --device cpu
 rfdnet train --config $R/refine-short.yaml --stage refine --init runs/joint-oracle-long/last.pt --data data/mixed600 --out runs/refine-joint-oracle-long --device cpu
-rfdnet export-weights runs/refine-joint-oracle-long/last.pt --out runs/refine-joint-oracle-long.safetensors
+rfdnet export-weights runs/refine-joint-oracle-long/last.pt --out runs/refine-joint-oracle-long.safetensors --mesh-fit-iterations 15 --mesh-score-distance 0.04 --floor-snap-distance 0.1
 # The shipped iso-levels: one for all 0.65, per class 0.85,0.7,0.5,0.65,0.7,0.6,0.5,0.65 (docs/results/mesh_threshold.md).
-rfdnet tune mesh-threshold --weights runs/refine-joint-oracle-long.safetensors --data data/mixed600 --split val --max-scenes 20 --resolution 64 --thresholds 0.4,0.5,0.6,0.65,0.7,0.75,0.8,0.85,0.9,0.95 --out docs/results/mesh_threshold.md
+rfdnet tune mesh-threshold --weights runs/refine-joint-oracle-long.safetensors --data data/mixed600 --split val --max-scenes 20 --resolution 64 --thresholds 0.4,0.5,0.6,0.65,0.7,0.75,0.8,0.85,0.9,0.95 --out docs/results/mesh_threshold.md --force
 
 # --- The completion stage on more rooms: mixed1500, then mixed3000 (the shipped weights) ----------
 rfdnet train --config $R/completion-mixed1500.yaml --stage completion --init runs/refine-joint-oracle-long/last.pt --data data/mixed1500 --out runs/completion-mixed1500 --device cpu

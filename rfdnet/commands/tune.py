@@ -83,7 +83,7 @@ def _progress(line: str) -> None:
 
 def tune_mesh_threshold(weights: PathLike, data: PathLike, split: str = "val", max_scenes: int = 20,
                         resolution: int = 64, thresholds: str = "0.4,0.5,0.6,0.7,0.8",
-                        out: PathLike = "docs/results/mesh_threshold.md", write_weights: PathLike | None = None,
+                        out: PathLike = "runs/tune-mesh-threshold.md", write_weights: PathLike | None = None,
                         force: bool = False, device: str = "cpu", precision: str = "auto") -> ThresholdChoice:
     """The mesh iso-level of the best reconstruction IoU at 32^3 on the first max_scenes rooms of
     `split`, for all classes and per class (rfdnet.eval.tuning.threshold_results), tried at each of
@@ -112,7 +112,7 @@ def tune_mesh_threshold(weights: PathLike, data: PathLike, split: str = "val", m
 
 def tune_score_distance(weights: PathLike, data: PathLike, split: str = "val", max_scenes: int = 60,
                         choose_scenes: int = 24, resolution: int = 64, scales: str = "0,0.06,0.03,0.02,0.01",
-                        out: PathLike = "docs/results/mesh_score_distance.md", write_weights: PathLike | None = None,
+                        out: PathLike = "runs/tune-score-distance.md", write_weights: PathLike | None = None,
                         force: bool = False, device: str = "cpu", precision: str = "auto") -> float:
     """The mesh score distance (metres; 0: detection scores) of the best completion mAP on the first
     choose_scenes of the first max_scenes rooms of `split`, tried at each of `scales`
@@ -136,7 +136,7 @@ def tune_score_distance(weights: PathLike, data: PathLike, split: str = "val", m
 
 def tune_floor_snap(weights: PathLike, data: PathLike, split: str = "val", max_scenes: int = 60,
                     choose_scenes: int = 24, resolution: int = 64, distances: str = "0,0.05,0.1,0.2",
-                    out: PathLike = "docs/results/floor_snap.md", write_weights: PathLike | None = None,
+                    out: PathLike = "runs/tune-floor-snap.md", write_weights: PathLike | None = None,
                     force: bool = False, device: str = "cpu", precision: str = "auto") -> float:
     """The floor snap distance (metres; 0: no snap) of the best completion mAP on the first
     choose_scenes of the first max_scenes rooms of `split`, tried at each of `distances`

@@ -108,7 +108,7 @@ def detection_loss(outputs: dict[str, Tensor], batch: dict[str, Tensor], config:
 
 def shape_loss(outputs: dict[str, Tensor], lambda_seg: float, lambda_refine: float = 0.0
                ) -> tuple[Tensor, dict[str, float]]:
-    """L_shape of paper Eq. 4 over the kept proposals of positive objectness.
+    """L_shape of paper Eq. 3 over the kept proposals of positive objectness.
 
     (1/N_d) sum_i [sum_j CE(o_ij) + KL(q(z_i) || N(0, I))] + lambda_seg L_seg, with L_seg the
     foreground cross-entropy of the cluster points; with box refinement (outputs["refinement"]),

@@ -2,8 +2,8 @@
 
 Training (paper §3-4): the detector proposes boxes; objectness dropout keeps the top N_d; group &
 align moves their points into each box's unit frame (Eq. 1-2); skip propagation encodes them with
-the proposal features into shape codes (Eq. 3); the probabilistic decoder predicts occupancy of the
-assigned ground-truth shape's queries (Eq. 4). Optionally (not in the paper,
+the proposal features into shape codes; the probabilistic decoder predicts occupancy of the
+assigned ground-truth shape's queries (L_shape, Eq. 3). Optionally (not in the paper,
 ShapeConfig.box_refinement) a box refiner regresses a residual of each box from its cluster's
 points. Test time (3D NMS in place of the dropout, z = 0, MISE, placement) is rfdnet.pipeline.
 """

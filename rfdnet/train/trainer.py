@@ -153,7 +153,7 @@ def parameter_groups(model: nn.Module, stage: Stage, config: RfDNetConfig) -> li
 
 def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor], config: RfDNetConfig
                ) -> tuple[Tensor, dict[str, float]]:
-    """The loss `stage` trains on (paper Eq. 3): L_box, lambda L_shape, or L_box + lambda L_shape;
+    """The loss `stage` trains on (paper §4): L_box, lambda L_shape, or L_box + lambda L_shape;
     the refine stage: the box refiner's loss alone."""
     if stage is Stage.REFINE:
         total = refinement_term(outputs)

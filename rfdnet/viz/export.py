@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import trimesh
 
-from rfdnet.classes import CLASS_COLORS, CLASS_NAMES, NUM_CLASSES
-from rfdnet.detections import DetectedObject, as_mesh
+from rfdnet.classes import CLASS_COLORS, CLASS_NAMES
+from rfdnet.detections import DetectedObject, as_mesh, check_class_id
 from rfdnet.fileio import atomic_path, write_text
 from rfdnet.geometry.transforms import wrap_angle
 
@@ -29,13 +29,6 @@ MESH_DIR = "meshes"
 # (x, y, z) -> (x, z, -y) makes glTF viewers show the floor as the floor, while the stored vertices
 # stay in scene coordinates.
 Z_UP_TO_Y_UP = np.array([[1, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]], dtype=np.float64)
-
-
-def _class_id(value: Any) -> int:
-    class_id = int(value)
-    if not 0 <= class_id < NUM_CLASSES:
-        raise ValueError(f"class_id {class_id} outside 0..{NUM_CLASSES - 1}")
-    return class_id
 
 
 def mesh_filename(index: int, class_id: int) -> str:
@@ -123,7 +116,7 @@ def write_scene_glb(
             transform=Z_UP_TO_Y_UP,
         )
     for k, (mesh, class_id) in enumerate(zip(meshes, class_ids)):
-        mesh, class_id = as_mesh(mesh), _class_id(class_id)
+        mesh, class_id = as_mesh(mesh), check_class_id(class_id)
         if mesh is None:
             continue
         name = f"mesh:{k:02d}_{CLASS_NAMES[class_id]}"

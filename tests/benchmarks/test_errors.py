@@ -31,7 +31,7 @@ def test_run_script_lets_other_errors_through():
         run_script(main)
 
 
-# The choose_*.py tools are `rfdnet tune` now: tests/test_tune.py.
+# The choose_*.py tools are `rfdnet tune` now: tests/api/test_tune.py.
 @pytest.mark.parametrize("script, args", [
     ("tools/eval_model.py", ["--weights", "missing.safetensors", "--data", "nowhere", "--out-prefix", "x"]),
     ("tools/decoder_capacity.py", ["--data", "nowhere", "--runs", "partial"]),

@@ -3,59 +3,13 @@ import math
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
 from rfdnet.data.dataset import SceneDataset, add_height, augment_scene, collate, mean_sizes_from_split
-from rfdnet.data.scene import Scene, save_scene, scene_path, write_meta, write_split
 from rfdnet.errors import InputError
 from rfdnet.geometry.boxes import points_in_box
 from rfdnet.geometry.box_coder import decode_heading, decode_size
-
-
-def box_scene(boxes, classes, points_per_object: int, floor_points: int, seed: int) -> Scene:
-    """A floor of background points and, per box, points on its surface (no bottom face)."""
-    rng = np.random.default_rng(seed)
-    floor = np.column_stack([rng.uniform(-2.5, 2.5, (floor_points, 2)), rng.normal(0, 0.005, floor_points)])
-    parts, instance_ids, semantic_ids = [floor], [np.full(floor_points, -1)], [np.full(floor_points, -1)]
-    for k, (box, cls) in enumerate(zip(boxes, classes)):
-        transform = trimesh.transformations.rotation_matrix(box[6], [0, 0, 1])
-        transform[:3, 3] = box[:3]
-        mesh = trimesh.creation.box(extents=box[3:6], transform=transform)
-        top_and_sides = np.flatnonzero(mesh.face_normals[:, 2] > -0.5)
-        mesh = mesh.submesh([top_and_sides], append=True)
-        surface, _ = trimesh.sample.sample_surface(mesh, points_per_object, seed=seed * 100 + k)
-        parts.append(surface)
-        instance_ids.append(np.full(points_per_object, k))
-        semantic_ids.append(np.full(points_per_object, cls))
-    return Scene(
-        points=np.concatenate(parts), instance_ids=np.concatenate(instance_ids),
-        semantic_ids=np.concatenate(semantic_ids), boxes=np.asarray(boxes, np.float32).reshape(-1, 7),
-        box_classes=np.asarray(classes), shape_ids=np.array([f"s{seed}_{k}" for k in range(len(boxes))]),
-    )
-
-
-def standing_box(x: float, y: float, cls: int, heading: float, scale: float = 1.0) -> list[float]:
-    dx, dy, dz = REFERENCE_MEAN_SIZES[cls] * scale
-    return [x, y, dz / 2, dx, dy, dz, heading]
-
-
-# Two small rooms of box "furniture", the data of the detector tests too.
-SCENES = {
-    "room0": ([standing_box(-1.5, -1.0, 0, 0.3), standing_box(1.2, -1.2, 1, -2.0), standing_box(0.5, 1.5, 3, 1.4)],
-              [0, 1, 3]),
-    "room1": ([standing_box(-1.2, 1.3, 5, -0.6), standing_box(1.4, 0.2, 2, 2.5, 1.1),
-               standing_box(-0.8, -1.4, 4, 0.9)], [5, 2, 4]),
-}
-
-
-def write_box_root(root, points_per_object: int = 1000, floor_points: int = 500) -> None:
-    """A dataset root whose train and val splits are both SCENES."""
-    for i, (scene_id, (boxes, classes)) in enumerate(SCENES.items()):
-        save_scene(scene_path(root, scene_id), box_scene(boxes, classes, points_per_object, floor_points, seed=i))
-    write_split(root, "train", list(SCENES))
-    write_split(root, "val", list(SCENES))
-    write_meta(root, "test boxes", {})
+from tests.conftest import SCENES, write_box_root
 
 
 @pytest.fixture

@@ -14,7 +14,7 @@ from rfdnet.model.detector import VoteNetDetector, decode_boxes
 from rfdnet.pipeline import detect
 from rfdnet.model.losses import detection_loss
 from tests.conftest import tiny_detector
-from tests.data.test_dataset import SCENES, write_box_root
+from tests.conftest import SCENES, write_box_root
 
 TINY = tiny_detector(num_proposals=32)
 # Fits two rooms of boxes to mAP@0.5 > 0.9 in a few hundred steps on a CPU. Every vote is a

@@ -7,7 +7,7 @@ import torch.multiprocessing as mp
 from rfdnet.train import train
 from rfdnet.train.checkpoint import load_checkpoint
 from rfdnet.train.metrics_log import read_records
-from tests.train.test_train import tiny_config, write_tiny_root
+from tests.conftest import train_config, write_train_root
 
 WORLD_SIZE = 2
 
@@ -23,7 +23,7 @@ def _worker(rank: int, port: int, data_root: str, run_dir: str, out_dir: str) ->
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(WORLD_SIZE), MASTER_ADDR="127.0.0.1",
                       MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    result = train(tiny_config(epochs=2, batch_size=2, val_every=1), "detection", data_root, run_dir, device="cpu")
+    result = train(train_config(epochs=2, batch_size=2, val_every=1), "detection", data_root, run_dir, device="cpu")
     parameters = {name: p.detach().clone() for name, p in result.model.named_parameters()}
     torch.save({"parameters": parameters, "step": result.global_step, "best_map": result.best_map},
                os.path.join(out_dir, f"rank{rank}.pt"))
@@ -31,7 +31,7 @@ def _worker(rank: int, port: int, data_root: str, run_dir: str, out_dir: str) ->
 
 def test_two_cpu_processes_train_to_identical_weights(tmp_path):
     # 4 train scenes, global batch 2 = 1 per rank: 2 steps per epoch on each rank.
-    data_root = write_tiny_root(tmp_path / "data", num_train=4, num_val=3)
+    data_root = write_train_root(tmp_path / "data", num_train=4, num_val=3)
     run_dir, out_dir = tmp_path / "run", tmp_path / "out"
     out_dir.mkdir()
     mp.spawn(_worker, args=(_free_port(), str(data_root), str(run_dir), str(out_dir)), nprocs=WORLD_SIZE, join=True)

@@ -18,7 +18,7 @@ import torch
 from rfdnet.config import save_config
 from rfdnet.train.checkpoint import load_checkpoint
 from rfdnet.train.metrics_log import read_records
-from tests.train.test_train import tiny_config, write_tiny_root
+from tests.conftest import train_config, write_train_root
 
 # Runs `rfdnet` with one thread (the same arithmetic in every process); STALL_STEP=n stalls after
 # the n-th optimizer step, STALL_SAVE=n halfway through writing the n-th checkpoint, STALL_COPY=n
@@ -104,8 +104,8 @@ def _same_run(a: Path, b: Path) -> None:
 @pytest.fixture(scope="module")
 def setup(tmp_path_factory):
     root = tmp_path_factory.mktemp("kill")
-    data = write_tiny_root(root / "data")
-    save_config(root / "tiny.yaml", tiny_config(epochs=4, val_every=1, lr_step_epochs=3))
+    data = write_train_root(root / "data")
+    save_config(root / "tiny.yaml", train_config(epochs=4, val_every=1, lr_step_epochs=3))
     return root, data
 
 

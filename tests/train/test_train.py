@@ -11,63 +11,20 @@ from torch import nn
 
 from rfdnet.classes import REFERENCE_MEAN_SIZES
 from rfdnet.cli import main
-from rfdnet.config import DataConfig, RfDNetConfig, TrainConfig, config_to_dict, load_config
-from rfdnet.data.scene import Scene, save_scene, scene_path, write_meta, write_split
+from rfdnet.config import config_to_dict, load_config
 from rfdnet.errors import InputError
-from rfdnet.geometry.transforms import rotz
 from rfdnet.train import Stage, train
 from rfdnet.train.checkpoint import (
     capture_rng_state, load_checkpoint, restore_rng_state, restore_training_state, save_checkpoint,
 )
 from rfdnet.train.metrics_log import append_record, plot_curves, read_records, truncate_records
-from tests.conftest import tiny_detector
+from tests.conftest import train_config, write_train_root
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
-TINY_DETECTOR = tiny_detector(
-    sa_mlps=((16, 16, 32), (32, 32, 32), (32, 32, 32), (32, 32, 32)), fp_mlps=((32, 32), (32, 32)),
-    vote_mlp=(32,), num_proposals=32, aggregation_mlp=(32, 32), proposal_mlp=(32,),
-)
-
-
-def tiny_config(**train) -> RfDNetConfig:
-    """A narrow detector on 1024 points; epochs of 2 steps (3 train scenes, batch 2)."""
-    options = dict(epochs=4, batch_size=2, val_every=2, num_workers=0, lr_step_epochs=1) | train
-    return RfDNetConfig(detector=TINY_DETECTOR, data=DataConfig(num_points=1024), train=TrainConfig(**options))
-
-
-def random_scene(rng: np.random.Generator, num_objects: int = 3) -> Scene:
-    """A floor and `num_objects` boxes of the 8 classes filled with points."""
-    floor = np.column_stack([rng.uniform(-3, 3, (400, 2)), rng.normal(0, 0.01, 400)])
-    parts, instance_ids, semantic_ids, boxes = [floor], [np.full(400, -1)], [np.full(400, -1)], []
-    classes = rng.integers(0, 8, num_objects)
-    for k, c in enumerate(classes):
-        size = REFERENCE_MEAN_SIZES[c]
-        center = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), size[2] / 2])
-        boxes.append([*center, *size, rng.uniform(-np.pi, np.pi)])
-        local = rng.uniform(-0.5, 0.5, (300, 3)) * size
-        parts.append(center + local @ rotz(boxes[-1][6]).T)
-        instance_ids.append(np.full(300, k))
-        semantic_ids.append(np.full(300, c))
-    return Scene(np.concatenate(parts), np.concatenate(instance_ids), np.concatenate(semantic_ids), boxes, classes,
-                 [f"shape{k}" for k in range(num_objects)])
-
-
-def write_tiny_root(root, num_train: int = 3, num_val: int = 2, seed: int = 0):
-    rng = np.random.default_rng(seed)
-    ids = [f"scene{i:02d}" for i in range(num_train + num_val)]
-    for scene_id in ids:
-        save_scene(scene_path(root, scene_id), random_scene(rng))
-    write_split(root, "train", ids[:num_train])
-    write_split(root, "val", ids[num_train:])
-    write_split(root, "test", [])
-    write_meta(root, "test scenes", {"seed": seed})
-    return root
-
-
 @pytest.fixture(scope="module")
 def data_root(tmp_path_factory):
-    return write_tiny_root(tmp_path_factory.mktemp("data"))
+    return write_train_root(tmp_path_factory.mktemp("data"))
 
 
 def _assert_same_tensors(a: dict, b: dict) -> None:
@@ -84,14 +41,14 @@ def test_resume_continues_bitwise_exactly(data_root, tmp_path):
     # 4 epochs x 2 steps straight, against 2 epochs + resume + 2 epochs. The lr halves after epoch 3
     # and augmentation is on, so the schedule, the data order and every RNG cross the resume; the
     # first half also validates more often, which must not touch the training's random streams.
-    straight = train(tiny_config(epochs=4, lr_step_epochs=3), "detection", data_root, tmp_path / "straight",
+    straight = train(train_config(epochs=4, lr_step_epochs=3), "detection", data_root, tmp_path / "straight",
                      device="cpu")
     split = tmp_path / "split"
-    first = train(tiny_config(epochs=2, val_every=1, lr_step_epochs=3), "detection", data_root, split, device="cpu")
+    first = train(train_config(epochs=2, val_every=1, lr_step_epochs=3), "detection", data_root, split, device="cpu")
     assert first.global_step == 4
     # A crash after logging epoch 3 but before its checkpoint: the resumed run redoes and relogs it.
     append_record(split / "metrics.jsonl", {"epoch": 3, "step": 6, "lr": 1.0, "seconds": 0.0, "train": {}})
-    resumed = train(tiny_config(epochs=4, lr_step_epochs=3), "detection", data_root, split, resume=True, device="cpu")
+    resumed = train(train_config(epochs=4, lr_step_epochs=3), "detection", data_root, split, resume=True, device="cpu")
     assert straight.global_step == resumed.global_step == 8 and resumed.epoch == 4
 
     _assert_same_tensors(straight.model.state_dict(), resumed.model.state_dict())
@@ -109,7 +66,7 @@ def test_resume_continues_bitwise_exactly(data_root, tmp_path):
 def finished_run(data_root, tmp_path_factory):
     """A run of 3 epochs, validated after epochs 2 and 3; tests that change it work on a copy."""
     run = tmp_path_factory.mktemp("finished") / "run"
-    return run, train(tiny_config(epochs=3, val_every=2), "detection", data_root, run, device="cpu")
+    return run, train(train_config(epochs=3, val_every=2), "detection", data_root, run, device="cpu")
 
 
 def test_run_directory_files(finished_run):
@@ -128,9 +85,9 @@ def test_run_directory_files(finished_run):
 
     last, best = load_checkpoint(run / "last.pt"), load_checkpoint(run / "best.pt")
     assert last["epoch"] == 3 and best["epoch"] == best_epoch and last["global_step"] == 6
-    assert last["stage"] == "detection" and last["config"] == config_to_dict(tiny_config(epochs=3, val_every=2))
+    assert last["stage"] == "detection" and last["config"] == config_to_dict(train_config(epochs=3, val_every=2))
     np.testing.assert_array_equal(last["mean_sizes"].numpy(), result.model.mean_sizes.numpy())
-    assert load_config(run / "config.yaml") == tiny_config(epochs=3, val_every=2)
+    assert load_config(run / "config.yaml") == train_config(epochs=3, val_every=2)
     assert (run / "curves.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(run.glob(".*tmp*")), "temporary files left behind"
 
@@ -138,59 +95,59 @@ def test_run_directory_files(finished_run):
 def test_refuses_to_overwrite_and_force_starts_over(data_root, finished_run, tmp_path):
     run = shutil.copytree(finished_run[0], tmp_path / "run")
     with pytest.raises(InputError, match="--resume .* --force"):
-        train(tiny_config(epochs=1), "detection", data_root, run, device="cpu")
-    result = train(tiny_config(epochs=1, seed=1), "detection", data_root, run, force=True, device="cpu")
+        train(train_config(epochs=1), "detection", data_root, run, device="cpu")
+    result = train(train_config(epochs=1, seed=1), "detection", data_root, run, force=True, device="cpu")
     assert result.global_step == 2 and len(read_records(run / "metrics.jsonl")) == 1
     assert load_checkpoint(run / "last.pt")["config"]["train"]["seed"] == 1
 
 
 def test_bad_inputs_are_input_errors(data_root, tmp_path, monkeypatch):
     with pytest.raises(InputError, match="no such data directory"):
-        train(tiny_config(), "detection", tmp_path / "missing", tmp_path / "run")
+        train(train_config(), "detection", tmp_path / "missing", tmp_path / "run")
     with pytest.raises(InputError, match="not a dataset root"):
-        train(tiny_config(), "detection", tmp_path, tmp_path / "run")
+        train(train_config(), "detection", tmp_path, tmp_path / "run")
     with pytest.raises(InputError, match="no last.pt to resume"):
-        train(tiny_config(), "detection", data_root, tmp_path / "run", resume=True)
+        train(train_config(), "detection", data_root, tmp_path / "run", resume=True)
     for stage in ("completion", "joint"):
         with pytest.raises(InputError, match=f"stage {stage} starts from trained weights: pass --init"):
-            train(tiny_config(), stage, data_root, tmp_path / "run")
+            train(train_config(), stage, data_root, tmp_path / "run")
         with pytest.raises(InputError, match="no such checkpoint"):
-            train(tiny_config(), stage, data_root, tmp_path / "run", init=tmp_path / "none.pt")
+            train(train_config(), stage, data_root, tmp_path / "run", init=tmp_path / "none.pt")
     det = tmp_path / "det.pt"
     det.write_bytes(b"")
     with pytest.raises(InputError, match="pass --init too"):
-        train(tiny_config(), "detection", data_root, tmp_path / "run", init_detector=det)
+        train(train_config(), "detection", data_root, tmp_path / "run", init_detector=det)
     with pytest.raises(InputError, match="set shape.box_refinement: true"):
-        train(tiny_config(), "refine", data_root, tmp_path / "run", init=det)
-    refining = dataclasses.replace(tiny_config(), shape=dataclasses.replace(tiny_config().shape, box_refinement=True))
+        train(train_config(), "refine", data_root, tmp_path / "run", init=det)
+    refining = dataclasses.replace(train_config(), shape=dataclasses.replace(train_config().shape, box_refinement=True))
     with pytest.raises(InputError, match="the refine stage trains the box refiner"):
         train(refining, "refine", data_root, tmp_path / "run", init=det, init_detector=det)
     with pytest.raises(InputError, match="unknown stage"):
         Stage.parse("pretrain")
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="CUDA is not available"):
-            train(tiny_config(), "detection", data_root, tmp_path / "run", device="cuda")
+            train(train_config(), "detection", data_root, tmp_path / "run", device="cuda")
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("RANK", "0")
     with pytest.raises(InputError, match="batch_size 3 does not split over 2 processes"):
-        train(tiny_config(batch_size=3), "detection", data_root, tmp_path / "run", device="cpu")
+        train(train_config(batch_size=3), "detection", data_root, tmp_path / "run", device="cpu")
 
 
 def test_resume_refuses_a_different_config(data_root, finished_run, tmp_path):
     run = shutil.copytree(finished_run[0], tmp_path / "run")
     with pytest.raises(InputError, match=r"different config \(data.num_points, train.lr_pretrain\)"):
-        config = tiny_config(epochs=4, val_every=2, lr_pretrain=0.01)
+        config = train_config(epochs=4, val_every=2, lr_pretrain=0.01)
         config.data.num_points = 2048
         train(config, "detection", data_root, run, resume=True, device="cpu")
     # Nothing to do when the run already has its epochs; it returns where it stopped.
-    done = train(tiny_config(epochs=3, val_every=2), "detection", data_root, run, resume=True, device="cpu")
+    done = train(train_config(epochs=3, val_every=2), "detection", data_root, run, resume=True, device="cpu")
     assert done.epoch == 3 and done.global_step == 6
     assert done.best_map == finished_run[1].best_map
 
 
 def test_cli_train(data_root, tmp_path, capsys):
     config = tmp_path / "tiny.yaml"
-    config.write_text(yaml.safe_dump(config_to_dict(tiny_config(epochs=1, val_every=1))))
+    config.write_text(yaml.safe_dump(config_to_dict(train_config(epochs=1, val_every=1))))
     run = tmp_path / "run"
     args = ["train", "--config", str(config), "--stage", "detection", "--data", str(data_root), "--out", str(run),
             "--device", "cpu"]
