@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -29,7 +28,7 @@ import tempfile
 
 import numpy as np
 import torch
-from _common import median_seconds
+from _common import cpu_description, median_seconds
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model
 from rfdnet.data.dataset import prepare_points
@@ -141,7 +140,7 @@ def main() -> None:
         "",
         f"`python benchmarks/bench_speed.py --weights {args.weights} --repeats {args.repeats} "
         f"--precisions {args.precisions}` on "
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"{cpu_description()}, {os.cpu_count()} cores, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads).",
         "",
         f"One synthetic room (seed {ROOM_SEED}, {scene.num_objects} ground-truth objects), its 80K-point scan "

@@ -4,7 +4,7 @@ Writes docs/images/shapes_gallery.png and prints the mean seconds per object of 
 (building, meshing and occupancy sampling). Shapes are drawn in metres, seen from the front-right
 (+x is forward), with Lambert shading.
 
-    .venv/bin/python tools/gallery_shapes.py [--columns 6] [--seed 0] [--out PATH]
+    .venv/bin/python tools/procedural_gallery.py [--columns 6] [--seed 0] [--out PATH]
 """
 
 from __future__ import annotations
