@@ -14,7 +14,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from rfdnet.ops.linear import linear_relu, scale_shift_relu
+from rfdnet.ops.linear import linear, linear_relu, scale_shift_relu
 
 
 QUERY_CHUNK = 8192
@@ -187,8 +187,8 @@ class OccupancyDecoder(nn.Module):
         code: (B, D_s), z: (B, L) or None for z = 0 (the test-time choice) -> dict of (B, ·)
         tensors: s{i}, t{i} (B, F) the first CBN of block i and d{i} (B, F, F) diag(s{i}); w{i}
         (B, F, F), b{i} (B, F) its folded first linear layer (x @ w.T + b, w laid out as
-        nn.Linear's); u{i} (B, F, F) its second linear layer, one (F, F) view shared by all objects
-        (x @ u); s_out, t_out, d_out the last CBN; w_out (B, F) the output layer's weight. dtype:
+        nn.Linear's); u{i} (B, F, F) its second linear layer's weight, one (F, F) view shared by all
+        objects (x @ u.T); s_out, t_out, d_out the last CBN; w_out (B, F) the output layer's weight. dtype:
         what the blocks and the output layer's product compute in (bfloat16: see
         `rfdnet.model.precision`); the folding itself runs in float32.
         """
@@ -202,7 +202,7 @@ class OccupancyDecoder(nn.Module):
             folded[f"s{i}"], folded[f"t{i}"], folded[f"d{i}"] = s0, t0 + s0 * stream_bias, torch.diag_embed(s0)
             folded[f"w{i}"] = block.fc0.weight.unsqueeze(0) * s1.unsqueeze(2)
             folded[f"b{i}"] = block.fc0.bias * s1 + t1
-            folded[f"u{i}"] = block.fc1.weight.t().to(dtype).expand(code.shape[0], -1, -1)
+            folded[f"u{i}"] = block.fc1.weight.to(dtype).expand(code.shape[0], -1, -1)
             stream_bias = stream_bias + block.fc1.bias
         s_out, t_out = self.cbn_out.fold(code)
         folded["s_out"], folded["t_out"] = s_out, t_out + s_out * stream_bias
@@ -243,7 +243,10 @@ class OccupancyDecoder(nn.Module):
         for i in range(len(self.blocks)):
             h = scale_shift_relu(net, c[f"s{i}"], c[f"t{i}"], c[f"d{i}"])
             h = linear_relu(h, c[f"w{i}"], c[f"b{i}"])
-            net.addmm_(h, c[f"u{i}"])
+            if net.dtype == torch.float32:  # oneDNN's product: 1.7x torch's where its BLAS is slow
+                net.add_(linear(h, c[f"u{i}"]))
+            else:  # bfloat16: one rounding of the sum, as addmm_ gives
+                net.addmm_(h, c[f"u{i}"].t())
         net = scale_shift_relu(net, c["s_out"], c["t_out"], c["d_out"])
         return torch.mv(net, c["w_out"]).float() + self.fc_out.bias
 

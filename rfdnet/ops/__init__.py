@@ -10,7 +10,14 @@ from rfdnet.ops.interpolate import (
     three_nn,
     three_nn_reference,
 )
-from rfdnet.ops.linear import linear_relu, linear_relu_reference, scale_shift_relu, scale_shift_relu_reference
+from rfdnet.ops.linear import (
+    linear,
+    linear_reference,
+    linear_relu,
+    linear_relu_reference,
+    scale_shift_relu,
+    scale_shift_relu_reference,
+)
 from rfdnet.ops.sampling import furthest_point_sample, furthest_point_sample_reference
 
 __all__ = [
@@ -23,6 +30,8 @@ __all__ = [
     "group_points",
     "group_points_reference",
     "interpolation_weights",
+    "linear",
+    "linear_reference",
     "linear_relu",
     "linear_relu_reference",
     "scale_shift_relu",

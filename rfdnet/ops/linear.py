@@ -1,5 +1,5 @@
-"""The occupancy decoder's fused layers: relu(x @ weight.T + bias) and relu(x * scale + shift), each
-one oneDNN kernel on CPUs where that pays, beside plain-torch references."""
+"""The occupancy decoder's layers: x @ weight.T, relu(x @ weight.T + bias) and relu(x * scale + shift),
+each one oneDNN kernel on CPUs where that pays, beside plain-torch references."""
 
 from __future__ import annotations
 
@@ -25,6 +25,27 @@ def linear_relu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
         except RuntimeError:  # e.g. bfloat16 on a CPU without bfloat16 instructions
             pass
     return linear_relu_reference(x, weight, bias)
+
+
+def linear(x: Tensor, weight: Tensor) -> Tensor:
+    """x @ weight.T without autograd. x: (T, C_in), weight: (C_out, C_in) -> (T, C_out), in x's dtype.
+
+    CPU: oneDNN's kernel. torch's own CPU product goes through a BLAS that takes a slow path on
+    some CPUs: on (8192, 128) x (128, 128) in float32, 2 threads of an AMD EPYC (AVX-512), 1.6 ms
+    against oneDNN's 0.68 ms, the same numbers (runs/, this commit's message). Other devices, or a
+    torch without oneDNN: the reference.
+    """
+    if _ONEDNN_LINEAR is not None and x.device.type == "cpu":
+        try:
+            return _ONEDNN_LINEAR(x, weight, None, "none", [], "")
+        except RuntimeError:
+            pass
+    return linear_reference(x, weight)
+
+
+def linear_reference(x: Tensor, weight: Tensor) -> Tensor:
+    """Plain torch, any device; the oracle for `linear`."""
+    return x @ weight.t()
 
 
 def linear_relu_reference(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:

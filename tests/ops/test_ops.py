@@ -12,6 +12,8 @@ from rfdnet.ops import (
     group_points,
     group_points_reference,
     interpolation_weights,
+    linear,
+    linear_reference,
     linear_relu,
     linear_relu_reference,
     scale_shift_relu,
@@ -233,3 +235,16 @@ def test_scale_shift_relu_matches_reference(dtype):
     torch.testing.assert_close(out[:, 0], shift[0].relu().expand(300))
     tolerance = 1e-6 if dtype == torch.float32 else 1e-2
     torch.testing.assert_close(out.float(), reference.float(), atol=tolerance * reference.abs().max().item(), rtol=0)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_linear_matches_reference(dtype):
+    torch.manual_seed(0)
+    x, weight = torch.randn(300, 48).to(dtype), torch.randn(40, 48).to(dtype)
+    out = linear(x, weight)
+    reference = linear_reference(x, weight)
+    assert out.dtype == dtype and out.shape == (300, 40)
+    tolerance = 1e-5 if dtype == torch.float32 else 2e-2
+    torch.testing.assert_close(out.float(), reference.float(), atol=tolerance * reference.abs().max().item(), rtol=0)
+    # A stride-0 batch of one weight, as the decoder's folded constants hold it, reads the same.
+    torch.testing.assert_close(linear(x, weight.expand(3, -1, -1)[1]), out)
