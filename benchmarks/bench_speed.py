@@ -28,7 +28,7 @@ import tempfile
 
 import numpy as np
 import torch
-from _common import cpu_description, median_seconds
+from _common import median_seconds
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, load_model
 from rfdnet.data.dataset import prepare_points
@@ -36,7 +36,7 @@ from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
-from rfdnet.model.precision import PRECISIONS
+from rfdnet.model.precision import PRECISIONS, cpu_description
 from rfdnet.weights import DEFAULT_WEIGHTS
 
 ROOM_SEED = 7_000_001  # not a training seed

@@ -127,6 +127,27 @@ def _cmd_demo(args: argparse.Namespace) -> None:
              score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision)
 
 
+def _cmd_bench(args: argparse.Namespace) -> None:
+    from rfdnet.commands.bench import run_bench
+
+    flags = [f"--out {args.out}"] + [f"--{k} {v}" for k, v in (
+        ("weights", args.weights), ("resolutions", ",".join(map(str, args.resolutions))),
+        ("repeats", args.repeats), ("precision", args.precision)) if v is not None]
+    run_bench(args.out, weights=args.weights, resolutions=args.resolutions, repeats=args.repeats,
+              device=args.device, precision=args.precision, force=args.force,
+              command=" ".join(["rfdnet bench", *flags] + (["--force"] if args.force else [])))
+
+
+def _resolutions(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected grid sizes like 64,128, got {text!r}") from None
+    if not values or not set(values) <= {32, 64, 128}:
+        raise argparse.ArgumentTypeError(f"each resolution must be 32, 64 or 128, got {text!r}")
+    return values
+
+
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
     from rfdnet.data.shapes.library import import_library
 
@@ -253,6 +274,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="objects listed and written score above it (default 0.5)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("bench", help="time each stage of a prediction on this machine, against objects and points")
+    p.add_argument("--out", default="bench_out", help="output folder: report.md, bench.json, objects.png, "
+                                                     "points.png (default bench_out)")
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--resolutions", type=_resolutions, default=(64,), help="mesh grids, e.g. 64,128 (default 64)")
+    p.add_argument("--repeats", type=_positive_int, default=1, help="timed runs per setting (default 1)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("train", help="train one stage of RfD-Net on a dataset root (torchrun for several GPUs)")
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/cpu-small.yaml")

@@ -32,6 +32,7 @@ from rfdnet.model.box_refiner import apply_refinement
 from rfdnet.model.detector import decode_boxes
 from rfdnet.model.group_align import cluster_points
 from rfdnet.model.rfdnet import RfDNet
+from rfdnet.timing import NO_TIMER, StageTimer
 
 
 def at_resolution(inference: InferenceConfig, resolution: int | None) -> InferenceConfig:
@@ -154,42 +155,51 @@ def fit_boxes(clouds: list[np.ndarray], meshes: list[trimesh.Trimesh], boxes: np
 @torch.no_grad()
 def reconstruct(network: RfDNet, points: Tensor, inference: InferenceConfig, per_class: bool = False,
                 score_threshold: float = 0.0, outputs: dict[str, Tensor] | None = None,
-                decoder_dtype: torch.dtype = torch.float32) -> list[Detections]:
+                decoder_dtype: torch.dtype = torch.float32, timer: StageTimer = NO_TIMER) -> list[Detections]:
     """Test-time RfD-Net on a batch of scans -> per scene its Detections with meshes.
 
     points: (B, N, 3 + F); inference: the steps to run (the module docstring); per_class,
     score_threshold: as detect's, the threshold on detection scores; outputs: the detector's outputs
     on `points` when the caller has them; decoder_dtype: what the decoder's blocks compute in
     (rfdnet.model.precision). Rows that share a proposal (per_class) share its mesh and box.
+    timer: gets the seconds of each stage (`rfdnet bench`).
     """
-    outputs = network.detector(points) if outputs is None else outputs
-    detections = detect(outputs, network.config.detector.nms_iou, per_class, score_threshold)
-    return [_reconstruct_scene(network, points, outputs, b, det, inference, decoder_dtype)
+    if outputs is None:
+        with timer.stage("detector"):
+            outputs = network.detector(points)
+    with timer.stage("proposals and NMS"):
+        detections = detect(outputs, network.config.detector.nms_iou, per_class, score_threshold)
+    return [reconstruct_scene(network, points, outputs, b, det, inference, decoder_dtype, timer)
             for b, det in enumerate(detections)]
 
 
-def _reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], b: int, det: Detections,
-                       inference: InferenceConfig, decoder_dtype: torch.dtype) -> Detections:
-    """reconstruct's steps after NMS for scene `b` of the batch."""
+def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], b: int, det: Detections,
+                      inference: InferenceConfig, decoder_dtype: torch.dtype = torch.float32,
+                      timer: StageTimer = NO_TIMER) -> Detections:
+    """reconstruct's steps after NMS for scene `b` of the batch: `det` (its rows after detect) with
+    meshes, placed boxes and, where the inference config says, new scores."""
     unique, inverse = np.unique(det.proposals, return_inverse=True)
     if len(unique) == 0:
         return dataclasses.replace(det, meshes=[], mesh_distances=np.zeros(0, dtype=np.float32))
-    boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes)
-    field = network.decoder_field(encoded["code"][0], decoder_dtype)
-    # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
-    levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)
+    with timer.stage("shape codes"):
+        boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes)
+        field = network.decoder_field(encoded["code"][0], decoder_dtype)
+        # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
+        levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)
     meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), inference.mesh_resolution0,
-                               inference.mesh_upsampling_steps)
-    clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
-    if inference.mesh_fit_iterations > 0:
-        boxes = fit_boxes(clouds, meshes, boxes, inference.mesh_fit_iterations)
-    if inference.floor_snap_distance > 0:
-        boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), inference.floor_snap_distance)
-    placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
-    distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
-    det = dataclasses.replace(det, boxes=boxes[inverse].astype(np.float32), meshes=[placed[i] for i in inverse],
-                              mesh_distances=distances[inverse])
-    if inference.mesh_score_distance > 0:
-        weights = agreement(det.mesh_distances, inference.mesh_score_distance)
-        det = dataclasses.replace(det, scores=(det.scores * weights).astype(np.float32)).sorted_by_score()
+                               inference.mesh_upsampling_steps, timer=timer)
+    with timer.stage("mesh fit"):
+        clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
+        if inference.mesh_fit_iterations > 0:
+            boxes = fit_boxes(clouds, meshes, boxes, inference.mesh_fit_iterations)
+    with timer.stage("placement and scores"):
+        if inference.floor_snap_distance > 0:
+            boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), inference.floor_snap_distance)
+        placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
+        distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
+        det = dataclasses.replace(det, boxes=boxes[inverse].astype(np.float32), meshes=[placed[i] for i in inverse],
+                                  mesh_distances=distances[inverse])
+        if inference.mesh_score_distance > 0:
+            weights = agreement(det.mesh_distances, inference.mesh_score_distance)
+            det = dataclasses.replace(det, scores=(det.scores * weights).astype(np.float32)).sorted_by_score()
     return det

@@ -9,7 +9,7 @@ PACKAGE = Path(rfdnet.__file__).parent
 
 # DESIGN.md's order: geometry/ops -> data -> model -> mesh -> pipeline/eval -> train -> api/commands -> cli.
 LAYERS = (
-    ("rfdnet.errors", "rfdnet.fileio", "rfdnet.classes", "rfdnet.config"),
+    ("rfdnet.errors", "rfdnet.fileio", "rfdnet.classes", "rfdnet.config", "rfdnet.timing"),
     ("rfdnet.geometry", "rfdnet.ops"),
     ("rfdnet.data",),
     ("rfdnet.model",),

@@ -19,6 +19,7 @@ import trimesh
 from skimage.measure import marching_cubes
 
 from rfdnet.geometry.transforms import QUERY_BOUND
+from rfdnet.timing import NO_TIMER, StageTimer
 
 # fn(points (Q, 3) canonical, object_index (Q,) int64) -> (Q,) occupancy logits
 OccupancyFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
@@ -185,7 +186,12 @@ def extract_meshes(
     resolution0: int = 32,
     upsampling_steps: int = 2,
     threshold: float = 0.5,
+    timer: StageTimer = NO_TIMER,
 ) -> tuple[list[trimesh.Trimesh], int]:
-    """Canonical-frame meshes of `num_objects` occupancy fields via MISE; -> (meshes, queries)."""
-    values, queries = mise_grid(fn, num_objects, resolution0, upsampling_steps, threshold)
-    return [grid_to_mesh(v, threshold) for v in values.numpy()], queries
+    """Canonical-frame meshes of `num_objects` occupancy fields via MISE; -> (meshes, queries).
+    timer: gets the stages "decoder queries" (MISE) and "marching cubes", and the count of queries."""
+    with timer.stage("decoder queries"):
+        values, queries = mise_grid(fn, num_objects, resolution0, upsampling_steps, threshold)
+    timer.count("decoder queries", queries)
+    with timer.stage("marching cubes"):
+        return [grid_to_mesh(v, threshold) for v in values.numpy()], queries

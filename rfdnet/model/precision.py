@@ -31,6 +31,25 @@ def cpu_has_amx_bf16() -> bool:
     return any(line.startswith("flags") and "amx_bf16" in line.split() for line in text.splitlines())
 
 
+def cpu_description() -> str:
+    """The CPU as a timing must name it: its model and the instruction sets that change the
+    decoder's speed (AMX, AVX-512, AVX-512 bfloat16), from /proc/cpuinfo; the machine type where
+    that is unreadable."""
+    import platform
+
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        return platform.machine()
+    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+                 platform.machine())
+    flags = set(next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), []))
+    extensions = ["AMX" if "amx_bf16" in flags else "no AMX"]
+    if "avx512f" in flags:
+        extensions.append("AVX-512 with bf16" if "avx512_bf16" in flags else "AVX-512")
+    return f"{model} ({', '.join(extensions)})"
+
+
 def resolve_precision(precision: str, device: torch.device) -> str:
     """"auto" | "fp32" | "bf16" -> "fp32" | "bf16" for a decoder on `device`."""
     if precision not in PRECISIONS:

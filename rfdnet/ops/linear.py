@@ -32,7 +32,7 @@ def linear(x: Tensor, weight: Tensor) -> Tensor:
 
     CPU: oneDNN's kernel. torch's own CPU product goes through a BLAS that takes a slow path on
     some CPUs: on (8192, 128) x (128, 128) in float32, 2 threads of an AMD EPYC (AVX-512), 1.6 ms
-    against oneDNN's 0.68 ms, the same numbers (runs/, this commit's message). Other devices, or a
+    against oneDNN's 0.68 ms, the same numbers (measured when it came in). Other devices, or a
     torch without oneDNN: the reference.
     """
     if _ONEDNN_LINEAR is not None and x.device.type == "cpu":
