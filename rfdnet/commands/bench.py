@@ -6,7 +6,7 @@ largest point count and saved as a binary PLY. Two sweeps run the test-time pipe
   20, 30 best proposals after 3D NMS meshed (fewer where NMS leaves fewer);
 - points: the scan subsampled to 10K ... 160K points and fed whole, the 10 best proposals meshed.
 Each stage is timed inside the pipeline (rfdnet.timing); a setting's figure is the median over
-`repeats` runs after a warm-up. Export writes what `rfdnet infer` writes, to a temporary folder.
+`repeats` runs, after one warm-up run of the whole pipeline. Export writes what `rfdnet infer` writes, to a temporary folder.
 The decoder's GFLOP/s count its matrix products only, set against oneDNN's on the same product
 shape in the same dtype, measured here (how close the decoder runs to this CPU's limit). Peak RSS
 is the process's after each setting: it only grows, so a row shows the most any setting so far took.
@@ -107,8 +107,7 @@ def _one_run(predictor: Predictor, scan: Path, max_points: int | None, num_objec
 
 
 def _measure(predictor: Predictor, scan: Path, sweep: str, max_points: int | None, points: int, num_objects: int,
-             resolution: int, repeats: int, export_dir: Path, peak_gflops: float) -> BenchRow:
-    _one_run(predictor, scan, max_points, num_objects, resolution, export_dir)  # warm-up
+             resolution: int, repeats: int, export_dir: Path) -> BenchRow:
     runs = [_one_run(predictor, scan, max_points, num_objects, resolution, export_dir) for _ in range(repeats)]
     seconds = {name: statistics.median(t.seconds.get(name, 0.0) for t, _ in runs) for name in STAGES}
     queries = runs[0][0].counts.get("decoder queries", 0)
@@ -133,20 +132,21 @@ def run_bench(out: str | os.PathLike, weights: str | os.PathLike | None = None, 
                                  ProceduralSource())
     width = predictor.network.decoder.fc_p.out_features
     peak = gemm_peak_gflops(width, predictor.decoder_dtype)
-    rows = []
+    rows: list[BenchRow] = []
     with tempfile.TemporaryDirectory() as tmp:
         scan = Path(tmp) / "room.ply"
         # A random order, so that each sweep's subsample is a uniform one of the whole scan.
         trimesh.PointCloud(np.random.default_rng(0).permutation(scene.points)).export(scan)
         export_dir = Path(tmp) / "export"
+        _one_run(predictor, scan, None, max(object_counts), max(resolutions), export_dir)  # warm-up, once
         for resolution in resolutions:
             for n in object_counts:
                 rows.append(_measure(predictor, scan, "objects", None, predictor.config.data.num_points, n,
-                                     resolution, repeats, export_dir, peak))
+                                     resolution, repeats, export_dir))
                 print(_row_line(rows[-1]), flush=True)
             for count in point_counts:
                 rows.append(_measure(predictor, scan, "points", count, count, SWEEP_OBJECTS, resolution, repeats,
-                                     export_dir, peak))
+                                     export_dir))
                 print(_row_line(rows[-1]), flush=True)
     report = bench_report(rows, command, predictor, peak, repeats)
     with atomic_output_dir(out, force) as tmp:
@@ -174,7 +174,7 @@ def bench_report(rows: list[BenchRow], command: str, predictor: Predictor, peak:
         f"`{command}` on {cpu_description()}, {os.cpu_count()} cores, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads), decoder {predictor.precision}.",
         "",
-        f"A synthetic room (seed {BENCH_SEED}), seconds per stage, median of {repeats} run(s) after a warm-up "
+        f"A synthetic room (seed {BENCH_SEED}), seconds per stage, median of {repeats} run(s) after one warm-up "
         f"(`rfdnet/commands/bench.py` says how). oneDNN's {predictor.precision} product of the decoder's shape "
         f"runs at {peak:.0f} GFLOP/s here; `decoder` is the share of that the decoder's products reach.",
     ]
