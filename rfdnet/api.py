@@ -8,6 +8,8 @@ its mesh placed in the scene.
 
 from __future__ import annotations
 
+import dataclasses
+
 import functools
 import os
 
@@ -74,18 +76,23 @@ class Predictor:
         return decoder_dtype(self.precision, self.device)
 
     def predict(self, points: np.ndarray, resolution: int | None = None,
-                score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None
-                ) -> list[DetectedObject]:
+                score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None,
+                voxel_size: float | None = None) -> list[DetectedObject]:
         """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
         2 refinements; default the config's, 128). score_threshold: keep objects whose detection
         score is above it (DetectedObject).
-        max_points: points fed to the network (default the config's num_points).
+        max_points: points fed to the network (default the config's num_points). voxel_size: mesh
+        detail in metres, the largest cell along each object's longest side; a small object then gets
+        a coarser grid than `resolution`, which stays the finest (default the weights' setting, off
+        for the shipped ones).
         """
         if not 0.0 <= score_threshold <= 1.0:
             raise InputError(f"score threshold must be in [0, 1], got {score_threshold}")
         inference = at_resolution(self.inference, resolution)
+        if voxel_size is not None:
+            inference = dataclasses.replace(inference, mesh_voxel_size=voxel_size)
         batch = prepare_points(points, self.config, max_points).to(self.device)
         detections = reconstruct(self.network, batch, inference, per_class=False, score_threshold=score_threshold,
                                  decoder_dtype=self.decoder_dtype)[0]

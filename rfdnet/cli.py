@@ -70,6 +70,10 @@ def _checked_float(text: str, what: str, accept: Callable[[float], bool]) -> flo
     return value
 
 
+def _positive_float(text: str) -> float:
+    return _checked_float(text, "a finite number > 0", lambda v: 0.0 < v < float("inf"))
+
+
 def _unit_float(text: str) -> float:
     return _checked_float(text, "a number in [0, 1]", lambda v: 0.0 <= v <= 1.0)
 
@@ -181,7 +185,7 @@ def _cmd_infer(args: argparse.Namespace) -> None:
 
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
-              force=args.force, precision=args.precision)
+              force=args.force, precision=args.precision, voxel_size=args.voxel_size)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
@@ -316,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default 0.5)")
     p.add_argument("--up", choices=("z", "y"), default="z", help="up axis of the scan (default z)")
     p.add_argument("--scale", type=float, default=None, help="multiply the points, e.g. 0.001 for millimetres")
+    p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="METRES",
+                   help="mesh detail: the largest grid cell along each object's longest side, e.g. 0.01; small "
+                        "objects get coarser grids, --resolution stays the finest (default: every object the full grid)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_infer)
 

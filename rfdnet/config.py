@@ -142,6 +142,10 @@ class InferenceConfig:
     # Not in the paper: > 0 puts the bottom of each placed box that ends within this many metres of the
     # scan's floor onto the floor, its top kept (rfdnet.geometry.floor), after the mesh fit; 0: off.
     floor_snap_distance: float = 0.0
+    # Not in the paper: > 0 gives each object the coarsest MISE grid (at most resolution0 refined
+    # mesh_upsampling_steps times) whose cells along its box's longest side are at most this many
+    # metres, so that a bin and a sofa get the same detail per metre; 0: every object the full grid.
+    mesh_voxel_size: float = 0.0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
@@ -158,6 +162,10 @@ class InferenceConfig:
         if not 0.0 <= self.floor_snap_distance < float("inf"):
             raise InputError(f"inference: floor_snap_distance must be a finite number >= 0 (0: off), "
                              f"got {self.floor_snap_distance}")
+
+        if not 0.0 <= self.mesh_voxel_size < float("inf"):
+            raise InputError(f"inference: mesh_voxel_size must be a finite number of metres >= 0 (0: off), "
+                             f"got {self.mesh_voxel_size}")
 
     def class_thresholds(self) -> tuple[float, ...]:
         """The mesh iso-level of each class -> (NC,) floats."""

@@ -24,7 +24,7 @@ from rfdnet.detections import Detections
 from rfdnet.errors import InputError
 from rfdnet.geometry.floor import floor_height, snap_to_floor
 from rfdnet.geometry.nms import nms_3d, per_class_proposals_with_sources
-from rfdnet.geometry.transforms import place_mesh
+from rfdnet.geometry.transforms import QUERY_BOUND, place_mesh
 from rfdnet.mesh.agreement import agreement, mean_point_distance
 from rfdnet.mesh.fit import fit_box
 from rfdnet.mesh.mise import extract_meshes
@@ -122,6 +122,20 @@ def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], de
     return refined
 
 
+def upsampling_steps(boxes: np.ndarray, inference: InferenceConfig) -> np.ndarray:
+    """Each object's MISE refinements of the first grid: the config's, or with mesh_voxel_size the
+    fewest whose cells along the box's longest side are at most that size (never more than the config's).
+
+    boxes: (P, 7) -> (P,) int64 in 0..mesh_upsampling_steps.
+    """
+    steps = np.full(len(boxes), inference.mesh_upsampling_steps, dtype=np.int64)
+    if inference.mesh_voxel_size > 0:
+        cells = 2 * QUERY_BOUND * np.asarray(boxes)[:, 3:6].max(axis=1) / inference.mesh_voxel_size
+        needed = np.ceil(np.log2(np.maximum(cells / inference.mesh_resolution0, 1.0))).astype(np.int64)
+        steps = np.minimum(steps, needed)
+    return steps
+
+
 def mesh_levels(sem_cls_scores: Tensor, proposals: np.ndarray, inference: InferenceConfig) -> Tensor:
     """The iso-level of each proposal's mesh as a logit: the threshold of its most likely class.
 
@@ -186,8 +200,15 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
         field = network.decoder_field(encoded["code"][0], decoder_dtype)
         # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
         levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)
-    meshes, _ = extract_meshes(lambda p, o: field(p, o) - levels[o], len(unique), inference.mesh_resolution0,
-                               inference.mesh_upsampling_steps, timer=timer)
+    steps = upsampling_steps(boxes, inference)
+    meshes: list[trimesh.Trimesh] = [None] * len(unique)  # type: ignore[list-item]
+    for k in np.unique(steps):  # one MISE pass per grid size; one pass for all without a voxel size
+        group = np.flatnonzero(steps == k)
+        rows = torch.as_tensor(group)
+        group_meshes, _ = extract_meshes(lambda p, o, rows=rows: field(p, rows[o]) - levels[rows[o]], len(group),
+                                         inference.mesh_resolution0, int(k), timer=timer)
+        for i, mesh in zip(group, group_meshes):
+            meshes[i] = mesh
     with timer.stage("mesh fit"):
         clouds = object_points(points[b:b + 1], encoded)  # what the fit and the distances measure against
         if inference.mesh_fit_iterations > 0:

@@ -34,6 +34,7 @@ def run_infer(
     device: str = "cpu",
     force: bool = False,
     precision: str = "auto",
+    voxel_size: float | None = None,
 ) -> list[DetectedObject]:
     """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
 
@@ -45,7 +46,7 @@ def run_infer(
     resolve_device(device)
     points = read_points(input_path, up=up, scale=scale)
     model = load_model(weights, device, precision)
-    objects = model.predict(points, resolution=resolution, score_threshold=score_threshold)
+    objects = model.predict(points, resolution=resolution, score_threshold=score_threshold, voxel_size=voxel_size)
     title = f"{Path(input_path).name}: {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)
     print(format_objects(objects))
