@@ -237,7 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="train,val,test fractions (default 0.8,0.1,0.1)")
     p.add_argument("--shape-library", default=None, help="a library from `rfdnet shapes import`")
     p.add_argument("--cad-fraction", type=_unit_float, default=0.5,
-                   help="fraction of objects drawn from --shape-library (default 0.5)")
+                   help="fraction of objects drawn from --shape-library (default 0.5); classes it lacks are "
+                        "procedural, and 1.0 (CAD only) refuses a library without all 8 classes")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")

@@ -284,9 +284,10 @@ class LibrarySource:
     """A ShapeSource (rfdnet.data.synth.sources) drawing imported CAD shapes.
 
     draw(class_id, rng) picks a shape of that class uniformly; its size is the model's real size
-    times one factor drawn from `scale_range`. `classes` lists the class ids the library has; a
-    room generator falls back to procedural shapes for the others. Distractors longer than
-    `max_distractor_m` along any axis (trucks, containers, playground huts) are left out.
+    times one factor drawn from `scale_range`. `classes` lists the class ids the library has and
+    `has_distractors` whether it has other shapes; `rfdnet synth` (its MixedSource) draws the rest
+    procedurally. Distractors longer than `max_distractor_m` along any axis (trucks, containers,
+    playground huts) are left out.
     """
 
     def __init__(self, lib_path: str | os.PathLike, scale_range: tuple[float, float] = (0.9, 1.1),
@@ -301,6 +302,7 @@ class LibrarySource:
                 continue
             self.by_class.setdefault(class_id, []).append(entry)
         self.classes: set[int] = {c for c in self.by_class if 0 <= c < NUM_CLASSES}
+        self.has_distractors = BACKGROUND_ID in self.by_class
 
     def __len__(self) -> int:
         return sum(len(v) for v in self.by_class.values())
@@ -313,7 +315,7 @@ class LibrarySource:
 
     def draw_distractor(self, rng: np.random.Generator) -> ObjectShape:
         """A shape of another kind (class -1), without samples; raises KeyError if there is none."""
-        if BACKGROUND_ID not in self.by_class:
+        if not self.has_distractors:
             raise KeyError(f"the shape library {self.root} has no distractor shapes")
         return self._object(self.by_class[BACKGROUND_ID], rng, with_samples=False)
 

@@ -5,6 +5,10 @@ worker count or on which scenes a resumed run still had to make: the same seed g
 bytes. Each scene writes its shapes first and its scene file last, all atomically; a scene whose
 file exists is done. Besides the contract files, `layouts/<scene_id>.json` records the room, the
 kind and source of every object, and the distractors, for statistics and inspection.
+
+A shape library that lacks some classes (or distractors) is usable: those come from the procedural
+source, which stderr says once and `meta.json` records (`params.procedural_fallback`); asked for
+CAD only (a cad fraction of 1), a library without all 8 classes is refused before anything is written.
 """
 
 from __future__ import annotations
@@ -13,20 +17,24 @@ import json
 import math
 import multiprocessing
 import os
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from tqdm import tqdm
 
-from rfdnet.classes import CLASS_NAMES
+from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.synth.room import RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
+
+if TYPE_CHECKING:
+    from rfdnet.data.shapes.library import LibrarySource
 
 SOURCE_NAME = "synth"
 
@@ -46,19 +54,24 @@ class SynthConfig:
 
 
 class MixedSource:
-    """Each object from `library` with probability `cad_fraction`, else from `procedural`."""
+    """Each object from `library` with probability `cad_fraction`, else from `procedural`.
 
-    def __init__(self, procedural: ShapeSource, library: ShapeSource, cad_fraction: float):
+    A class the library lacks, and distractors where it has none, come from `procedural` always.
+    """
+
+    def __init__(self, procedural: ShapeSource, library: LibrarySource, cad_fraction: float):
         self.procedural, self.library, self.cad_fraction = procedural, library, cad_fraction
 
-    def _pick(self, rng: np.random.Generator) -> ShapeSource:
-        return self.library if rng.random() < self.cad_fraction else self.procedural
+    def _pick(self, rng: np.random.Generator, in_library: bool) -> ShapeSource:
+        # Drawn whether or not the library can serve: a library with every class gives the same rooms.
+        cad = rng.random() < self.cad_fraction
+        return self.library if cad and in_library else self.procedural
 
     def draw(self, class_id: int, rng: np.random.Generator) -> ObjectShape:
-        return self._pick(rng).draw(class_id, rng)
+        return self._pick(rng, class_id in self.library.classes).draw(class_id, rng)
 
     def draw_distractor(self, rng: np.random.Generator) -> ObjectShape:
-        return self._pick(rng).draw_distractor(rng)
+        return self._pick(rng, self.library.has_distractors).draw_distractor(rng)
 
 
 def default_source(config: SynthConfig) -> ShapeSource:
@@ -70,6 +83,28 @@ def default_source(config: SynthConfig) -> ShapeSource:
     from rfdnet.data.shapes.library import LibrarySource
 
     return MixedSource(ProceduralSource(), LibrarySource(config.shape_library), config.cad_fraction)
+
+
+def library_gaps(config: SynthConfig) -> list[str]:
+    """What MixedSource draws procedurally for want of library shapes: class names, and "distractors"
+    where the library has no others; empty without a library or with a cad fraction of 0.
+
+    A folder that is no shape library raises InputError, and so does CAD only (a cad fraction of 1)
+    from a library that lacks one of the 8 classes.
+    """
+    from rfdnet.data.shapes.library import LibrarySource
+
+    if config.shape_library is None:
+        return []
+    library = LibrarySource(config.shape_library)
+    missing = [CLASS_NAMES[c] for c in range(NUM_CLASSES) if c not in library.classes]
+    if missing and config.cad_fraction == 1.0:
+        raise InputError(f"{config.shape_library}: the shape library has no {', '.join(missing)}, and a cad "
+                         "fraction of 1 asks for CAD shapes only; import some, or lower the fraction to "
+                         "draw them procedurally")
+    if config.cad_fraction == 0.0:
+        return []
+    return missing + ([] if library.has_distractors else ["distractors"])
 
 
 def scene_id(index: int) -> str:
@@ -190,16 +225,21 @@ def generate_dataset(
 
     source: builds the shape source in each worker (a picklable callable, e.g. a class); default
     procedural furniture, mixed with `config.shape_library`. A root made with other parameters
-    raises InputError rather than mixing two datasets.
+    raises InputError rather than mixing two datasets; so does anything wrong with the arguments,
+    before anything is written.
     """
     out = Path(out)
     _check(config, workers)
+    fallback = library_gaps(config) if source is None else []
     _prepare_root(out)
-    params = _params(config, source)
+    params = _params(config, source, fallback)
     if (out / "meta.json").exists():
         _check_same(out, params)
     else:
         write_meta(out, SOURCE_NAME, params)
+    if fallback:
+        print(f"rfdnet synth: the shape library {config.shape_library} has no {', '.join(fallback)}; "
+              "procedural shapes stand in for them (meta.json: params.procedural_fallback)", file=sys.stderr)
     for split, ids in split_scenes(config.num_scenes, config.seed, config.split_fractions).items():
         write_split(out, split, ids)
 
@@ -251,11 +291,13 @@ def _prepare_root(out: Path) -> None:
         raise InputError(f"{out}: not empty and not a dataset root (no meta.json); choose a new folder")
 
 
-def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None) -> dict:
+def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallback: list[str]) -> dict:
     params = asdict(config)
     if config.shape_library is not None:
         params["shape_library"] = str(config.shape_library)
     params["shape_source"] = "default" if source is None else f"{source.__module__}.{source.__qualname__}"
+    if fallback:  # absent for a library with everything, so such datasets keep their bytes
+        params["procedural_fallback"] = fallback
     return json.loads(json.dumps(params))  # tuples as lists, as read back from meta.json
 
 
