@@ -98,8 +98,10 @@ def _cmd_synth(args: argparse.Namespace) -> None:
 
 def _cmd_show(args: argparse.Namespace) -> None:
     from rfdnet.data.scene import load_scene
+    from rfdnet.fileio import check_output_file
     from rfdnet.viz.render import render_scene
 
+    check_output_file(args.out, args.force)
     scene = load_scene(args.scene)
     render_scene(scene, Path(args.out), title=Path(args.scene).stem)
     print(f"wrote {args.out}")
@@ -269,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")
     p.add_argument("scene", help="scenes/<id>.npz")
     p.add_argument("--out", required=True, help="PNG to write")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.set_defaults(func=_cmd_show)
 
     p = sub.add_parser("demo", help="a fresh synthetic room through the shipped model, scored against its ground truth")
