@@ -3,7 +3,8 @@
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 
 __version__ = "0.1.0"
-__all__ = ["CLASS_NAMES", "NUM_CLASSES", "DetectedObject", "RfDNet", "__version__", "load_model", "predict"]
+__all__ = ["CLASS_NAMES", "NUM_CLASSES", "DetectedObject", "RfDNet", "__version__", "load_model", "predict",
+           "read_points"]
 
 
 def __getattr__(name: str):
@@ -12,6 +13,10 @@ def __getattr__(name: str):
         from rfdnet import api
 
         return getattr(api, name)
+    if name == "read_points":  # numpy only: a scan file -> (N, 3) float32 metres, or one InputError
+        from rfdnet.data.io import read_points
+
+        return read_points
     if name == "RfDNet":
         from rfdnet.model.rfdnet import RfDNet
 

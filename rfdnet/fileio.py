@@ -1,4 +1,5 @@
-"""Atomic file output (a reader never sees a half-written file, a crash never leaves one), and JSON input."""
+"""Atomic file output (a reader never sees a half-written file, a crash never leaves one), the checks of
+where results go, and JSON input."""
 
 from __future__ import annotations
 
@@ -108,6 +109,46 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+def check_output_dir(path: str | os.PathLike, force: bool) -> Path:
+    """Check that results can go to folder `path`, before any work is done; -> the absolute path.
+
+    Refuses (InputError) a path that is a file, an existing non-empty folder unless `force`, the
+    current folder or one above it, and a location that cannot be written (a file on the way to it,
+    no permission, read-only disk).
+    """
+    path = Path(path).absolute()
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: exists and is not a folder")
+    if path.is_dir() and any(path.iterdir()) and not force:
+        raise InputError(f"{path}: exists; pass --force to overwrite")
+    cwd = Path.cwd().resolve()
+    if path.resolve() == cwd or path.resolve() in cwd.parents:  # --force would delete the user's folder
+        raise InputError(f"{path}: is the current folder or holds it; name a new output folder")
+    # The results are built in a sibling folder and renamed into place: the parent must be writable.
+    ancestor = path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{path}: cannot create it, {ancestor} is a file")
+    try:
+        with tempfile.TemporaryDirectory(prefix=".rfdnet-write-test.", dir=ancestor):
+            pass
+    except OSError as exc:
+        raise InputError(f"{path}: cannot write to {ancestor} ({exc.strerror or exc})") from None
+    return path
+
+
+@contextlib.contextmanager
+def atomic_output_dir(path: str | os.PathLike, force: bool) -> Iterator[Path]:
+    """Yield a temporary folder to write results into; on success it becomes `path`.
+
+    check_output_dir runs first. An existing `path` is replaced only at the end (and only with
+    `force`); an exception leaves the old `path`, or nothing, and removes the temporary folder.
+    """
+    with atomic_dir(check_output_dir(path, force)) as tmp:
+        yield tmp
 
 
 @functools.cache

@@ -16,7 +16,6 @@ import numpy as np
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model
 from rfdnet.commands.infer import format_objects, write_outputs
-from rfdnet.data.io import check_output_dir
 from rfdnet.data.scene import save_scene
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
@@ -25,6 +24,7 @@ from rfdnet.eval.ap import IOU_THRESHOLDS
 from rfdnet.eval.completion import evaluate_completion
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.eval.matching import GroundTruth
+from rfdnet.fileio import check_output_dir
 
 DEMO_SEED = 20_261_214  # not a training seed: the demo room is one no model has seen (cli default)
 DEMO_POINTS = 80_000  # a room scan as the paper's, subsampled by the model to its num_points

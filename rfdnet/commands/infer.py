@@ -15,7 +15,8 @@ from typing import Callable
 import numpy as np
 
 from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model, resolve_device
-from rfdnet.data.io import atomic_output_dir, check_output_dir, read_points
+from rfdnet.data.io import read_points
+from rfdnet.fileio import atomic_output_dir, check_output_dir
 from rfdnet.viz.export import write_detections_json, write_scene_glb
 from rfdnet.viz.render import render_prediction
 from rfdnet.viz.viewer import write_viewer

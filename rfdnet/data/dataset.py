@@ -52,7 +52,7 @@ def prepare_points(points: np.ndarray, config: RfDNetConfig, max_points: int | N
         raise InputError(f"points must be an (N, 3) array (extra columns allowed), got shape {points.shape}")
     if len(points) == 0:
         raise InputError("points: the scan is empty")
-    xyz = points[:, :3].astype(np.float32)
+    xyz = np.asarray(points[:, :3], dtype=np.float32)  # a view of a float32 scan: a 10M-point one is not copied
     if not np.isfinite(xyz).all():
         raise InputError("points: NaN or infinite coordinates; remove them first")
     count = config.data.num_points if max_points is None else max_points

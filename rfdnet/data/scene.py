@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from rfdnet.classes import CLASS_NAMES
-from rfdnet.errors import InputError
+from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
+from rfdnet.data.formats.npy import load_npz
+from rfdnet.errors import InputError, first_line
 from rfdnet.fileio import atomic_path, read_json, save_npz, write_text
 
 FORMAT_VERSION = 1
@@ -76,22 +77,43 @@ def _load_npz(path: str | os.PathLike, keys: tuple[str, ...]) -> dict[str, np.nd
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in keys if k not in data]
-            if missing:
-                raise InputError(f"{path}: missing arrays {', '.join(missing)}")
-            return {k: data[k] for k in keys}
-    except InputError:
-        raise
-    except Exception as exc:  # zip and format errors from a truncated or foreign file
-        raise InputError(f"{path}: not a readable npz file ({exc.__class__.__name__})") from None
+    return load_npz(path, keys, "npz file")
+
+
+# Per array of a scene or shape file: the numpy kinds it may have and its number of dimensions.
+_SCENE_ARRAYS = {"points": ("fiu", 2), "instance_ids": ("iu", 1), "semantic_ids": ("iu", 1), "boxes": ("fiu", 2),
+                 "box_classes": ("iu", 1), "shape_ids": ("US", 1)}
+_SHAPE_ARRAYS = {"points": ("fiu", 2), "occupancies": ("biu", 1), "surface": ("fiu", 2)}
+
+
+def _check_arrays(path: str | os.PathLike, data: dict[str, np.ndarray], spec: dict[str, tuple[str, int]]) -> None:
+    """InputError for an array of the wrong kind or number of dimensions, or non-finite numbers."""
+    for key, (kinds, ndim) in spec.items():
+        array = data[key]
+        if array.dtype.kind not in kinds or array.ndim != ndim:
+            raise InputError(f"{path}: array {key} of {array.dtype} and shape {array.shape} is not what a "
+                             f"{'scene' if 'boxes' in spec else 'shape'} file holds")
+        if array.dtype.kind == "f" and not np.isfinite(array).all():
+            raise InputError(f"{path}: array {key} holds NaN or infinite values")
 
 
 def load_scene(path: str | os.PathLike) -> Scene:
-    """Read a scene file; a missing or malformed file raises InputError."""
-    keys = ("points", "instance_ids", "semantic_ids", "boxes", "box_classes", "shape_ids")
-    return Scene(**_load_npz(path, keys))
+    """Read a scene file; a missing or malformed file (arrays of the wrong type, shape or range)
+    raises InputError."""
+    data = _load_npz(path, tuple(_SCENE_ARRAYS))
+    _check_arrays(path, data, _SCENE_ARRAYS)
+    if data["points"].shape[1] != 3 or data["boxes"].shape[1] != 7:
+        raise InputError(f"{path}: points of shape {data['points'].shape} and boxes of shape "
+                         f"{data['boxes'].shape}; expected (N, 3) and (K, 7)")
+    k = len(data["boxes"])
+    for key, low, high in (("instance_ids", -1, k), ("semantic_ids", -1, NUM_CLASSES), ("box_classes", 0, NUM_CLASSES)):
+        values = data[key]
+        if len(values) and (values.min() < low or values.max() >= high):
+            raise InputError(f"{path}: {key} outside [{low}, {high})")
+    try:
+        return Scene(**data)
+    except (ValueError, TypeError) as exc:  # lengths that disagree, text that is not UTF-8
+        raise InputError(f"{path}: {first_line(exc)}") from None
 
 
 @dataclass
@@ -121,8 +143,14 @@ def save_shape(root: str | os.PathLike, shape_id: str, samples: ShapeSamples, me
 
 
 def load_shape(root: str | os.PathLike, shape_id: str) -> ShapeSamples:
-    """Read `shapes/<shape_id>.npz`; points come back as float32."""
-    data = _load_npz(Path(root) / "shapes" / f"{shape_id}.npz", ("points", "occupancies", "surface"))
+    """Read `shapes/<shape_id>.npz`; points come back as float32. A missing or malformed file raises
+    InputError."""
+    path = Path(root) / "shapes" / f"{shape_id}.npz"
+    data = _load_npz(path, tuple(_SHAPE_ARRAYS))
+    _check_arrays(path, data, _SHAPE_ARRAYS)
+    if data["points"].shape[1] != 3 or data["surface"].shape[1] != 3 or len(data["occupancies"]) != len(data["points"]):
+        raise InputError(f"{path}: points {data['points'].shape}, occupancies {data['occupancies'].shape} and "
+                         f"surface {data['surface'].shape}; expected (M, 3), (M,) and (S, 3)")
     return ShapeSamples(
         points=data["points"].astype(np.float32),
         occupancies=data["occupancies"].astype(bool),

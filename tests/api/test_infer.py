@@ -59,6 +59,8 @@ def test_infer_writes_every_output(tmp_path, scan, capsys, one_thread):
     ("weights", "no such weights file"),
     ("no_weights", "no shipped weights in this build"),
     ("cuda", "no CUDA GPU"),
+    ("claims_100m", "truncated PLY"),
+    ("nan", "have NaN or infinite coordinates"),
 ])
 def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, monkeypatch, case, message):
     ply, weights = scan
@@ -67,12 +69,21 @@ def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, monkeypa
     if case == "cuda" and torch.cuda.is_available():
         pytest.skip("needs a machine without CUDA")
     (tmp_path / "room.foo").write_text("1 2 3\n")
+    # A header that claims 100M points over 1,000: refused before anything is allocated for them.
+    head = ("ply\nformat binary_little_endian 1.0\nelement vertex 100000000\nproperty float x\nproperty float y\n"
+            "property float z\nend_header\n").encode()
+    (tmp_path / "claims.ply").write_bytes(head + np.zeros((1000, 3), "<f4").tobytes())
+    rows = np.random.default_rng(0).uniform(-2, 2, (300, 3))
+    rows[7, 1] = np.nan
+    np.savetxt(tmp_path / "nan.xyz", rows)
     args = {
         "missing": [str(tmp_path / "nope.ply"), "--weights", str(weights)],
         "extension": [str(tmp_path / "room.foo"), "--weights", str(weights)],
         "weights": [str(ply), "--weights", str(tmp_path / "nope.safetensors")],
         "no_weights": [str(ply)],
         "cuda": [str(ply), "--weights", str(weights), "--device", "cuda"],
+        "claims_100m": [str(tmp_path / "claims.ply"), "--weights", str(weights)],
+        "nan": [str(tmp_path / "nan.xyz"), "--weights", str(weights)],
     }[case]
     assert main(["infer", *args, "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from rfdnet.data.io import (
-    MIN_POINTS, atomic_output_dir, check_output_dir, read_point_table, read_points,
-)
+from rfdnet.data.io import MIN_POINTS, read_point_table, read_points
 from rfdnet.errors import InputError
+from rfdnet.fileio import atomic_output_dir, check_output_dir
 
 N = 300
 
