@@ -26,3 +26,4 @@ def best_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> flo
 
 def median_seconds(fn: Callable[[], object], repeats: int, warmup: int = 1) -> float:
     return statistics.median(time_calls(fn, repeats, warmup))
+

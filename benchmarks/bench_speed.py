@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import subprocess
 import sys
@@ -37,7 +36,7 @@ from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, run_script
 from rfdnet.fileio import write_text
-from rfdnet.model.precision import PRECISIONS
+from rfdnet.model.precision import PRECISIONS, cpu_description
 from rfdnet.weights import DEFAULT_WEIGHTS
 
 ROOM_SEED = 7_000_001  # not a training seed
@@ -141,7 +140,7 @@ def main() -> None:
         "",
         f"`python benchmarks/bench_speed.py --weights {args.weights} --repeats {args.repeats} "
         f"--precisions {args.precisions}` on "
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
+        f"{cpu_description()}, {os.cpu_count()} cores, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads).",
         "",
         f"One synthetic room (seed {ROOM_SEED}, {scene.num_objects} ground-truth objects), its 80K-point scan "

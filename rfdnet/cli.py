@@ -127,6 +127,27 @@ def _cmd_demo(args: argparse.Namespace) -> None:
              score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision)
 
 
+def _cmd_bench(args: argparse.Namespace) -> None:
+    from rfdnet.commands.bench import run_bench
+
+    flags = [f"--out {args.out}"] + [f"--{k} {v}" for k, v in (
+        ("weights", args.weights), ("resolutions", ",".join(map(str, args.resolutions))),
+        ("repeats", args.repeats), ("precision", args.precision)) if v is not None]
+    run_bench(args.out, weights=args.weights, resolutions=args.resolutions, repeats=args.repeats,
+              device=args.device, precision=args.precision, force=args.force,
+              command=" ".join(["rfdnet bench", *flags] + (["--force"] if args.force else [])))
+
+
+def _resolutions(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(p) for p in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected grid sizes like 64,128, got {text!r}") from None
+    if not values or not set(values) <= {32, 64, 128}:
+        raise argparse.ArgumentTypeError(f"each resolution must be 32, 64 or 128, got {text!r}")
+    return values
+
+
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
     from rfdnet.data.shapes.library import import_library
 
@@ -254,6 +275,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
 
+    p = sub.add_parser("bench", help="time each stage of a prediction on this machine, against objects and points")
+    p.add_argument("--out", default="bench_out", help="output folder: report.md, bench.json, objects.png, "
+                                                     "points.png (default bench_out)")
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--resolutions", type=_resolutions, default=(64,), help="mesh grids, e.g. 64,128 (default 64)")
+    p.add_argument("--repeats", type=_positive_int, default=1, help="timed runs per setting (default 1)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
+    p.add_argument("--force", action="store_true", help="replace an existing output folder")
+    p.set_defaults(func=_cmd_bench)
+
     p = sub.add_parser("train", help="train one stage of RfD-Net on a dataset root (torchrun for several GPUs)")
     p.add_argument("--config", required=True, help="YAML config, e.g. configs/cpu-small.yaml")
     p.add_argument("--stage", required=True, choices=("detection", "completion", "joint", "refine"),
@@ -330,18 +363,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = tune.add_parser("mesh-threshold",
                         help="the meshes' occupancy iso-level, for all classes and per class: reconstruction "
                              "IoU at 32^3 of the matched objects")
-    _add_tune_args(p, max_scenes=20, out="docs/results/mesh_threshold.md", choose_scenes=False)
+    _add_tune_args(p, max_scenes=20, out="runs/tune-mesh-threshold.md", choose_scenes=False)
     p.add_argument("--thresholds", default="0.4,0.5,0.6,0.7,0.8", metavar="T1,T2,...",
                    help="iso-levels to try, each in (0, 1) (default 0.4,0.5,0.6,0.7,0.8)")
     p.set_defaults(func=_cmd_tune_mesh_threshold, command_name="tune mesh-threshold")
     p = tune.add_parser("score-distance",
                         help="the mesh score distance (scores weighed by mesh agreement): completion mAP")
-    _add_tune_args(p, max_scenes=60, out="docs/results/mesh_score_distance.md", choose_scenes=True)
+    _add_tune_args(p, max_scenes=60, out="runs/tune-score-distance.md", choose_scenes=True)
     p.add_argument("--scales", default="0,0.06,0.03,0.02,0.01", metavar="METRES,...",
                    help="scales to try, each >= 0, 0: detection scores (default 0,0.06,0.03,0.02,0.01)")
     p.set_defaults(func=_cmd_tune_score_distance, command_name="tune score-distance")
     p = tune.add_parser("floor-snap", help="the floor snap distance of the placed boxes: completion mAP")
-    _add_tune_args(p, max_scenes=60, out="docs/results/floor_snap.md", choose_scenes=True)
+    _add_tune_args(p, max_scenes=60, out="runs/tune-floor-snap.md", choose_scenes=True)
     p.add_argument("--distances", default="0,0.05,0.1,0.2", metavar="METRES,...",
                    help="distances to try, each >= 0, 0: no snap (default 0,0.05,0.1,0.2)")
     p.set_defaults(func=_cmd_tune_floor_snap, command_name="tune floor-snap")
