@@ -29,11 +29,11 @@ import trimesh
 
 from rfdnet.api import Predictor, load_model, resolve_device
 from rfdnet.data.dataset import prepare_points
-from rfdnet.data.io import atomic_output_dir, check_output_dir, read_points
+from rfdnet.data.io import read_points
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import InputError
-from rfdnet.fileio import write_text
+from rfdnet.fileio import atomic_output_dir, check_output_dir, write_text
 from rfdnet.model.precision import cpu_description
 from rfdnet.model.shape import QUERY_CHUNK
 from rfdnet.ops.linear import linear
