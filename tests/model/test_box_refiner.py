@@ -72,7 +72,7 @@ def test_box_frame_puts_a_box_s_corners_on_the_unit_cube():
     assert torch.allclose(box_frame(scene[None], boxes)[0], corners.expand(4, -1, -1), atol=1e-5)
 
 
-def test_refiner_learns_box_errors_from_the_points():
+def test_refiner_learns_box_errors_from_the_points(one_thread):
     """Points on the true boxes' faces, seen in noisy proposals' frames: the refiner halves the error."""
     torch.manual_seed(0)
     gt = _boxes(512, 4)

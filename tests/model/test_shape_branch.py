@@ -53,7 +53,7 @@ def _fit_known_rotation_and_offset(module: GroupAndAlign) -> tuple[float, float]
     return before, error().item()
 
 
-def test_group_and_align_learns_a_known_rotation_and_offset():
+def test_group_and_align_learns_a_known_rotation_and_offset(one_thread):
     torch.manual_seed(0)
     # The learned (ΔR, Δc) must absorb the detector's error.
     before, after = _fit_known_rotation_and_offset(GroupAndAlign(radius=1.5, num_points=300))
@@ -155,7 +155,7 @@ def test_kl_is_zero_for_the_standard_normal_and_positive_otherwise():
     assert (kl_standard_normal(torch.ones(2, 4), zeros) > 0).all()
 
 
-def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_learns_a_rotation():
+def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_learns_a_rotation(one_thread):
     torch.manual_seed(0)
     module = GroupAndAlign(radius=1.5, num_points=300, max_delta=0.5)
     with torch.no_grad():  # a regressor whose raw output is far beyond the bound
