@@ -9,7 +9,6 @@ its mesh placed in the scene.
 from __future__ import annotations
 
 import dataclasses
-
 import functools
 import os
 

@@ -12,6 +12,17 @@ from torch import Tensor
 _ONEDNN_LINEAR = getattr(torch.ops.mkldnn, "_linear_pointwise", None) if torch.backends.mkldnn.is_available() else None
 
 
+def _onednn_linear(x: Tensor, weight: Tensor, bias: Tensor | None, post_op: str) -> Tensor | None:
+    """oneDNN's x @ weight.T + bias, then `post_op` ("none" or "relu"); None where it cannot run: not
+    on CPU, no oneDNN in this torch, or a dtype this CPU lacks (bfloat16 without its instructions)."""
+    if _ONEDNN_LINEAR is None or x.device.type != "cpu":
+        return None
+    try:
+        return _ONEDNN_LINEAR(x, weight, bias, post_op, [], "")
+    except RuntimeError:
+        return None
+
+
 def linear_relu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     """relu(x @ weight.T + bias) without autograd. x: (T, C_in), weight: (C_out, C_in), bias: (C_out,)
     -> (T, C_out), in x's dtype.
@@ -19,12 +30,8 @@ def linear_relu(x: Tensor, weight: Tensor, bias: Tensor) -> Tensor:
     CPU: oneDNN's fused kernel (where this torch build or CPU lacks it, the reference); other
     devices: the reference.
     """
-    if _ONEDNN_LINEAR is not None and x.device.type == "cpu":
-        try:
-            return _ONEDNN_LINEAR(x, weight, bias, "relu", [], "")
-        except RuntimeError:  # e.g. bfloat16 on a CPU without bfloat16 instructions
-            pass
-    return linear_relu_reference(x, weight, bias)
+    out = _onednn_linear(x, weight, bias, "relu")
+    return out if out is not None else linear_relu_reference(x, weight, bias)
 
 
 def linear(x: Tensor, weight: Tensor) -> Tensor:
@@ -35,12 +42,8 @@ def linear(x: Tensor, weight: Tensor) -> Tensor:
     against oneDNN's 0.68 ms, the same numbers (measured when it came in). Other devices, or a
     torch without oneDNN: the reference.
     """
-    if _ONEDNN_LINEAR is not None and x.device.type == "cpu":
-        try:
-            return _ONEDNN_LINEAR(x, weight, None, "none", [], "")
-        except RuntimeError:
-            pass
-    return linear_reference(x, weight)
+    out = _onednn_linear(x, weight, None, "none")
+    return out if out is not None else linear_reference(x, weight)
 
 
 def linear_reference(x: Tensor, weight: Tensor) -> Tensor:
@@ -63,12 +66,10 @@ def scale_shift_relu(x: Tensor, scale: Tensor, shift: Tensor, scale_matrix: Tens
     with a (C, C) diagonal is faster: on (8192, 128), one thread, 1.7x (docs/results/ops.md).
     Other dtypes and devices: the reference.
     """
-    if x.dtype == torch.bfloat16 and _ONEDNN_LINEAR is not None and x.device.type == "cpu":
-        try:
-            weight = torch.diag(scale) if scale_matrix is None else scale_matrix
-            return _ONEDNN_LINEAR(x, weight, shift, "relu", [], "")
-        except RuntimeError:
-            pass
+    if x.dtype == torch.bfloat16:
+        out = _onednn_linear(x, torch.diag(scale) if scale_matrix is None else scale_matrix, shift, "relu")
+        if out is not None:
+            return out
     return scale_shift_relu_reference(x, scale, shift)
 
 
