@@ -84,6 +84,7 @@ def _non_negative_float(text: str) -> float:
 
 def _cmd_synth(args: argparse.Namespace) -> None:
     from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
+    from rfdnet.data.synth.room import LAYOUTS
 
     config = SynthConfig(
         num_scenes=args.scenes,
@@ -92,6 +93,9 @@ def _cmd_synth(args: argparse.Namespace) -> None:
         split_fractions=args.split_fractions,
         shape_library=args.shape_library,
         cad_fraction=args.cad_fraction,
+        library_keep=tuple(args.library_keep),
+        library_drop=tuple(args.library_drop),
+        room=LAYOUTS[args.layout],
     )
     generate_dataset(Path(args.out), config, workers=args.workers)
 
@@ -266,6 +270,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cad-fraction", type=_unit_float, default=0.5,
                    help="fraction of objects drawn from --shape-library (default 0.5); classes it lacks are "
                         "procedural, and 1.0 (CAD only) refuses a library without all 8 classes")
+    p.add_argument("--library-keep", action="append", default=[], metavar="FIELD=VALUE",
+                   help="draw only library shapes whose index FIELD (catalog, author, licence, ...) is VALUE; "
+                        "repeat for more values or fields")
+    p.add_argument("--library-drop", action="append", default=[], metavar="FIELD=VALUE",
+                   help="never draw library shapes whose FIELD is VALUE (held-out furniture); repeatable")
+    p.add_argument("--layout", choices=("walls", "scatter"), default="walls",
+                   help="walls: furnished as people do (default); scatter: small rooms packed with objects "
+                        "anywhere at any heading")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")

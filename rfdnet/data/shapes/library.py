@@ -275,6 +275,40 @@ def _write_index(root: Path, index: dict[str, dict]) -> None:
     write_text(root / INDEX_FILE, json.dumps(doc, indent=1) + "\n")
 
 
+def entry_field(entry: dict, key: str) -> str:
+    """An index field as text, or one of two derived from it: "catalog", the file a model came from
+    without its extension ('BlendSwap-CC-0' for 'BlendSwap-CC-0.sh3f:models/chair.obj'), and
+    "author_half", "0" or "1" by the CRC-32 of the author's name (a split of the authors in two)."""
+    if key == "catalog":
+        return Path(str(entry.get("origin", "")).split(":")[0]).stem
+    if key == "author_half":
+        return str(zlib.crc32(str(entry.get("author", "")).encode()) % 2)
+    return str(entry.get(key, ""))
+
+
+def parse_selection(terms: Iterable[str]) -> dict[str, set[str]]:
+    """'key=value' terms -> {key: values}; a malformed term raises InputError."""
+    selection: dict[str, set[str]] = {}
+    for term in terms:
+        key, sep, value = term.partition("=")
+        if not sep or not key.strip() or not value.strip():
+            raise InputError(f"library selection {term!r}: expected FIELD=VALUE, e.g. catalog=BlendSwap-CC-0")
+        selection.setdefault(key.strip(), set()).add(value.strip())
+    return selection
+
+
+def select_entries(entries: list[dict], keep: Iterable[str] = (), drop: Iterable[str] = ()) -> list[dict]:
+    """The entries that match every field of `keep` (any of its values) and no term of `drop`.
+
+    keep, drop: 'FIELD=VALUE' terms over index fields (class, author, licence, source, ...) and
+    "catalog" (entry_field). Held-out splits: keep one catalogue for testing, drop it for training.
+    """
+    wanted, unwanted = parse_selection(keep), parse_selection(drop)
+    return [e for e in entries
+            if all(entry_field(e, k) in v for k, v in wanted.items())
+            and not any(entry_field(e, k) in v for k, v in unwanted.items())]
+
+
 @lru_cache(maxsize=128)
 def _load_cached(root: str, shape_id: str) -> tuple[trimesh.Trimesh, ShapeSamples]:
     return load_shape_mesh(root, shape_id), load_shape(root, shape_id)
@@ -291,10 +325,10 @@ class LibrarySource:
     """
 
     def __init__(self, lib_path: str | os.PathLike, scale_range: tuple[float, float] = (0.9, 1.1),
-                 max_distractor_m: float = 2.5):
+                 max_distractor_m: float = 2.5, keep: Iterable[str] = (), drop: Iterable[str] = ()):
         self.root = str(Path(lib_path))
         self.scale_range = scale_range
-        entries = read_index(self.root)
+        entries = select_entries(read_index(self.root), keep, drop)
         self.by_class: dict[int, list[dict]] = {}
         for entry in entries:
             class_id = int(entry["class_id"])

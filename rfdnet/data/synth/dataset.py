@@ -47,6 +47,9 @@ class SynthConfig:
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     shape_library: str | None = None                  # a library from `rfdnet shapes import`
     cad_fraction: float = 0.5                         # share of objects drawn from shape_library
+    # Which library shapes to draw ('FIELD=VALUE' terms, LibrarySource): held-out furniture splits.
+    library_keep: tuple[str, ...] = ()
+    library_drop: tuple[str, ...] = ()
     # ScanNet labels only what was scanned: objects with fewer points stay unlabelled background.
     min_object_fraction: float = 5e-4                 # of num_points; 40 points of 80K
     room: RoomConfig = field(default_factory=RoomConfig)
@@ -82,7 +85,8 @@ def default_source(config: SynthConfig) -> ShapeSource:
         return ProceduralSource()
     from rfdnet.data.shapes.library import LibrarySource
 
-    return MixedSource(ProceduralSource(), LibrarySource(config.shape_library), config.cad_fraction)
+    library = LibrarySource(config.shape_library, keep=config.library_keep, drop=config.library_drop)
+    return MixedSource(ProceduralSource(), library, config.cad_fraction)
 
 
 def library_gaps(config: SynthConfig) -> list[str]:
@@ -96,7 +100,10 @@ def library_gaps(config: SynthConfig) -> list[str]:
 
     if config.shape_library is None:
         return []
-    library = LibrarySource(config.shape_library)
+    library = LibrarySource(config.shape_library, keep=config.library_keep, drop=config.library_drop)
+    if not len(library):
+        raise InputError(f"{config.shape_library}: no shape is left after the library selection "
+                         f"(keep {list(config.library_keep)}, drop {list(config.library_drop)})")
     missing = [CLASS_NAMES[c] for c in range(NUM_CLASSES) if c not in library.classes]
     if missing and config.cad_fraction == 1.0:
         raise InputError(f"{config.shape_library}: the shape library has no {', '.join(missing)}, and a cad "
@@ -296,6 +303,12 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
     if config.shape_library is not None:
         params["shape_library"] = str(config.shape_library)
     params["shape_source"] = "default" if source is None else f"{source.__module__}.{source.__qualname__}"
+    # Options added after the first datasets are recorded only when set, so those keep their bytes.
+    for key in ("library_keep", "library_drop"):
+        if not params[key]:
+            del params[key]
+    if params["room"]["layout"] == "walls":
+        del params["room"]["layout"]
     if fallback:  # absent for a library with everything, so such datasets keep their bytes
         params["procedural_fallback"] = fallback
     return json.loads(json.dumps(params))  # tuples as lists, as read back from meta.json

@@ -47,6 +47,19 @@ class RoomConfig:
     class_weights: tuple[float, ...] = (1.0, 1.15, 1.0, 1.15, 1.0, 1.0, 1.3, 1.0)
     tries: int = 40                                   # candidate poses per object before giving up
     attempts: int = 20                                # fresh rooms before a layout fails
+    # How objects are placed: "walls" as people furnish (backs to walls, chairs at tables, square
+    # to the room); "scatter" anywhere at any heading, the rule of no room the model trained on.
+    layout: str = "walls"
+
+
+LAYOUT_RULES = ("walls", "scatter")
+
+# The rooms of each rule: "scatter" packs small rooms full of objects in the open and at odd angles.
+LAYOUTS: dict[str, RoomConfig] = {
+    "walls": RoomConfig(),
+    "scatter": RoomConfig(layout="scatter", side=(2.5, 5.0), l_shape_prob=0.2, area_per_object=1.0,
+                          distractors=(2, 6), clearance=0.02, door_keepout=0.5, tries=60),
+}
 
 
 @dataclass
@@ -414,9 +427,14 @@ def _draw_classes(room: Room, rng: np.random.Generator, config: RoomConfig) -> l
 
 
 def furnish(room: Room, source: ShapeSource, rng: np.random.Generator, config: RoomConfig = RoomConfig()) -> RoomLayout:
-    """Draw objects from `source` and place them in `room`; objects that find no place are left out."""
+    """Draw objects from `source` and place them in `room` by the rule `config.layout`; objects that
+    find no place are left out."""
+    if config.layout not in LAYOUT_RULES:
+        raise ValueError(f"unknown layout rule {config.layout!r}; one of {', '.join(LAYOUT_RULES)}")
     placer = _Placer(room, rng, config)
     classes = _draw_classes(room, rng, config)
+    if config.layout == "scatter":
+        return _scatter(placer, source, classes)
     order = sorted(classes, key=lambda c: (_WALL_BACKED.index(c) if c in _WALL_BACKED else len(_WALL_BACKED)))
     tables: list[tuple[int, bool]] = []  # (index, is a desk against a wall)
     supports: list[tuple[int, bool]] = []
@@ -445,6 +463,30 @@ def furnish(room: Room, source: ShapeSource, rng: np.random.Generator, config: R
             if placer.place_on_top(shape, supports[k][0], facing_front=supports[k][1]) is not None:
                 break
     _place_distractors(placer, source, rng, supports)
+    return placer.layout
+
+
+def _scatter(placer: _Placer, source: ShapeSource, classes: list[int]) -> RoomLayout:
+    """Every object anywhere on the floor at a near-uniform heading, largest first so that they fit;
+    displays on a table or cabinet top where one takes them, else on the floor; distractors too."""
+    rng = placer.rng
+    shapes = sorted((source.draw(c, rng) for c in classes), key=lambda s: -float(np.prod(s.size[:2])))
+    supports: list[int] = []
+    for shape in shapes:
+        if shape.class_id == DISPLAY and supports and rng.random() < 0.7:
+            if any(placer.place_on_top(shape, supports[k], facing_front=False) is not None
+                   for k in rng.permutation(len(supports))):
+                continue
+        index = placer.place_floor(shape, lambda: placer.free_pose(aligned=0.2))
+        if index is not None and shape.class_id in _SUPPORTS:
+            supports.append(index)
+    lo, hi = placer.config.distractors
+    for _ in range(rng.integers(lo, hi + 1)):
+        shape = source.draw_distractor(rng)
+        if supports and shape.size.max() < 0.6 and rng.random() < 0.5:
+            if placer.place_on_top(shape, supports[int(rng.integers(len(supports)))], facing_front=False) is not None:
+                continue
+        placer.place_floor(shape, lambda: placer.free_pose(aligned=0.2))
     return placer.layout
 
 

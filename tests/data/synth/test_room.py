@@ -5,7 +5,7 @@ import trimesh
 from rfdnet.classes import NUM_CLASSES, REFERENCE_MEAN_SIZES
 from rfdnet.data.shape_sampling import sample_shape
 from rfdnet.data.synth.room import (
-    BATHTUB, BOOKSHELF, CABINET, CHAIR, DISPLAY, TABLE, RoomConfig, footprints_overlap, generate_layout,
+    BATHTUB, BOOKSHELF, CABINET, CHAIR, DISPLAY, LAYOUTS, TABLE, RoomConfig, footprints_overlap, generate_layout,
     make_room,
 )
 from rfdnet.data.synth.sources import ObjectShape
@@ -220,3 +220,34 @@ def test_things_on_round_tables_rest_on_the_top():
             local = (world - table[:2]) @ np.array([[tc, -ts], [ts, tc]])
             assert np.all(np.sum((local / (table[3:5] / 2)) ** 2, axis=1) <= 1.0 + 1e-6)  # inside the ellipse
     assert on_tables >= 5
+
+
+@pytest.fixture(scope="module")
+def scattered():
+    return [generate_layout(BoxSource(), np.random.default_rng(seed), LAYOUTS["scatter"]) for seed in range(12)]
+
+
+def test_scattered_rooms_are_small_full_and_at_any_heading(scattered):
+    config = LAYOUTS["scatter"]
+    headings, density = [], []
+    for layout in scattered:
+        floor = [o for o in layout.objects if o.support < 0]
+        footprints = np.array([o.box[[0, 1, 3, 4, 6]] for o in floor])
+        for i, fp in enumerate(footprints):
+            assert not footprints_overlap(fp, np.delete(footprints, i, axis=0), config.clearance - 1e-6).any()
+        assert (layout.room.bounds[1] - layout.room.bounds[0] <= config.side[1] + 1e-9).all()
+        assert len(layout.labelled) >= config.objects[0]
+        headings += [o.box[6] for o in layout.labelled]
+        density.append(len(layout.labelled) / layout.room.area)
+    walls = [generate_layout(BoxSource(), np.random.default_rng(seed)) for seed in range(12)]
+
+    def off_axis(h) -> float:  # share of headings more than 10 degrees from the walls' directions
+        return float(np.mean(np.abs((np.asarray(h) + np.pi / 4) % (np.pi / 2) - np.pi / 4) > np.deg2rad(10)))
+
+    assert off_axis(headings) > max(0.35, 3 * off_axis([o.box[6] for w in walls for o in w.labelled]))
+    assert np.mean(density) > 1.5 * np.mean([len(w.labelled) / w.room.area for w in walls])
+
+
+def test_unknown_layout_rule_is_refused():
+    with pytest.raises(ValueError, match="layout rule"):
+        generate_layout(BoxSource(), np.random.default_rng(0), RoomConfig(layout="grid"))

@@ -17,6 +17,7 @@ from rfdnet.data.shapes.meshes import mesh_items
 from rfdnet.data.shapes.watertight import WatertightConfig
 from rfdnet.data.synth.dataset import MixedSource, SynthConfig, generate_dataset
 from rfdnet.data.synth.scanner import ScannerConfig
+from rfdnet.errors import InputError
 from tests.data.shapes.test_library import FAST
 from tests.data.synth.test_dataset import _files
 from tests.data.synth.test_room import BoxSource
@@ -127,3 +128,38 @@ def test_mixed_source_draws_its_coin_whatever_the_library_has(classes, has_distr
         else:
             BoxSource().draw_distractor(reference)
     assert rng.random() == reference.random()
+
+
+def test_library_selection_keeps_and_drops_by_field(full_library):
+    from rfdnet.data.shapes.library import LibrarySource, entry_field, read_index, select_entries
+
+    entries = read_index(full_library)
+    chairs = select_entries(entries, keep=["class=chair"])
+    assert [e["class"] for e in chairs] == ["chair"]
+    both = select_entries(entries, keep=["class=chair", "class=table"])
+    assert sorted(e["class"] for e in both) == ["chair", "table"]
+    rest = select_entries(entries, drop=["class=chair"])
+    assert len(rest) == len(entries) - 1 and "chair" not in {e["class"] for e in rest}
+    catalog = entry_field(entries[0], "catalog")
+    assert catalog and len(select_entries(entries, keep=[f"catalog={catalog}"])) >= 1
+    halves = [select_entries(entries, keep=[f"author_half={h}"]) for h in "01"]
+    assert sum(map(len, halves)) == len(entries)
+    assert len(LibrarySource(full_library, drop=["class=chair"])) == len(LibrarySource(full_library)) - 1
+    with pytest.raises(InputError, match="FIELD=VALUE"):
+        select_entries(entries, keep=["chair"])
+
+
+def test_synth_draws_only_the_selected_shapes(full_library, tmp_path, capsys):
+    out = tmp_path / "rooms"
+    code = main(["synth", "--out", str(out), "--scenes", "2", "--seed", "3", "--points", "3000",
+                 "--shape-library", str(full_library), "--cad-fraction", "0.9", "--library-drop", "class=chair"])
+    assert code in (0, None)
+    objects, _ = _objects(out)
+    chairs = [o for o in objects if o["class"] == "chair"]
+    assert chairs and all(o["source"] == "procedural" for o in chairs)
+    assert any(o["source"] != "procedural" for o in objects)
+    assert read_meta(out)["params"]["library_drop"] == ["class=chair"]
+    assert main(["synth", "--out", str(tmp_path / "none"), "--scenes", "1", "--shape-library", str(full_library),
+                 "--library-keep", "class=nothing"]) == 2
+    assert "no shape is left" in capsys.readouterr().err
+    assert not (tmp_path / "none").exists()
