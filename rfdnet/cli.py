@@ -84,6 +84,7 @@ def _non_negative_float(text: str) -> float:
 
 def _cmd_synth(args: argparse.Namespace) -> None:
     from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
+    from rfdnet.data.synth.randomize import RandomizeConfig
     from rfdnet.data.synth.room import LAYOUTS
 
     config = SynthConfig(
@@ -96,6 +97,7 @@ def _cmd_synth(args: argparse.Namespace) -> None:
         library_keep=tuple(args.library_keep),
         library_drop=tuple(args.library_drop),
         room=LAYOUTS[args.layout],
+        randomize=RandomizeConfig() if args.randomize else None,
     )
     generate_dataset(Path(args.out), config, workers=args.workers)
 
@@ -278,6 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("walls", "scatter"), default="walls",
                    help="walls: furnished as people do (default); scatter: small rooms packed with objects "
                         "anywhere at any heading")
+    p.add_argument("--randomize", action="store_true",
+                   help="draw shape proportions and warps and the camera's noise, range, height and views "
+                        "anew per room (training data that generalizes)")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")

@@ -27,6 +27,7 @@ from tqdm import tqdm
 
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
+from rfdnet.data.synth.randomize import RandomizeConfig, RandomizedSource, draw_scanner, randomize_rng
 from rfdnet.data.synth.room import RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
@@ -54,6 +55,8 @@ class SynthConfig:
     min_object_fraction: float = 5e-4                 # of num_points; 40 points of 80K
     room: RoomConfig = field(default_factory=RoomConfig)
     scanner: ScannerConfig = field(default_factory=ScannerConfig)
+    # Shapes and the camera drawn anew per room (`rfdnet synth --randomize`); None: the fixed ones.
+    randomize: RandomizeConfig | None = None
 
 
 class MixedSource:
@@ -139,11 +142,16 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
     record of the layout (room, objects with kind and source, distractors).
     """
     rng = scene_rng(config.seed, index)
+    scanner = config.scanner
+    if config.randomize is not None:
+        draws = randomize_rng(config.seed, index)
+        scanner = draw_scanner(config.scanner, draws, config.randomize)
+        source = RandomizedSource(source, draws, config.randomize)
     layout = generate_layout(source, rng, config.room)
     targets = np.array([o.box[:3] for o in layout.objects])
-    trajectory = walk_trajectory(layout.is_free, layout.room.bounds, rng, config.scanner, targets)
+    trajectory = walk_trajectory(layout.is_free, layout.room.bounds, rng, scanner, targets)
     meshes, labels = layout.scan_meshes()
-    points, instances = scan_room(meshes, labels, trajectory, rng, config.num_points, config.scanner)
+    points, instances = scan_room(meshes, labels, trajectory, rng, config.num_points, scanner)
 
     labelled = layout.labelled
     counts = np.bincount(instances[instances >= 0], minlength=len(labelled))
@@ -167,6 +175,8 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
         shape_ids=np.array([f"{sid}_{k:02d}" for k in range(len(kept))], dtype=str),
     )
     record = _layout_record(sid, layout, keep, counts, len(trajectory))
+    if config.randomize is not None:
+        record["scanner"] = json.loads(json.dumps(asdict(scanner)))
     return scene, [o.shape for o in kept], record
 
 
@@ -307,6 +317,8 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
     for key in ("library_keep", "library_drop"):
         if not params[key]:
             del params[key]
+    if params["randomize"] is None:
+        del params["randomize"]
     if params["room"]["layout"] == "walls":
         del params["room"]["layout"]
     if fallback:  # absent for a library with everything, so such datasets keep their bytes

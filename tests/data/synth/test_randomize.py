@@ -1,0 +1,85 @@
+"""`rfdnet synth --randomize`: warped shapes keep true labels; cameras drawn per room; same bytes."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from rfdnet.classes import NUM_CLASSES
+from rfdnet.cli import main
+from rfdnet.data.scene import read_meta
+from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
+from rfdnet.data.synth.furniture import ProceduralSource
+from rfdnet.data.synth.randomize import RandomizeConfig, deform_shape, draw_scanner, warp_points
+from rfdnet.data.synth.scanner import ScannerConfig
+from tests.data.synth.test_dataset import _files
+from tests.data.synth.test_room import BoxSource
+
+SMALL = SynthConfig(num_scenes=2, seed=11, num_points=3000, scanner=ScannerConfig(views=8, width=60, height=45))
+
+
+def test_the_warp_is_one_to_one_and_keeps_orientation():
+    rng = np.random.default_rng(0)
+    taper, lean = np.array([0.4, -0.4]), np.array([0.15, -0.1])
+    points = rng.uniform(-0.55, 0.55, (2000, 3))
+    step = 1e-5
+    jacobian = np.stack([(warp_points(points + step * e, taper, lean) - warp_points(points, taper, lean)) / step
+                         for e in np.eye(3)], axis=2)
+    assert np.linalg.det(jacobian).min() > 0.5
+    # One-to-one: distinct points stay apart (the nearest pair does not collapse).
+    warped = warp_points(points, taper, lean)
+    assert np.linalg.norm(warped[:1000] - warped[1000:], axis=1).min() > 0
+
+
+@pytest.mark.parametrize("class_id", range(NUM_CLASSES))
+def test_deformed_shapes_stay_watertight_with_true_labels(class_id):
+    rng = np.random.default_rng(class_id)
+    shape = ProceduralSource().draw(class_id, rng)
+    warped = deform_shape(shape, np.random.default_rng(100 + class_id), RandomizeConfig(taper=0.4, lean=0.15))
+    mesh = warped.mesh
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    np.testing.assert_allclose(mesh.bounds, [[-0.5] * 3, [0.5] * 3], atol=1e-9)
+    queries, inside = warped.samples.points, warped.samples.occupancies
+    assert np.abs(queries).max() <= 0.55 and len(queries) > 0.9 * len(shape.samples.points)
+    assert (mesh.contains(queries) == inside).mean() >= 0.995
+    assert np.abs(mesh.nearest.signed_distance(warped.samples.surface[:300])).max() < 2e-3
+    assert np.abs(warped.samples.surface - shape.samples.surface).max() > 0.02  # the shape moved
+
+
+def test_stretch_changes_proportions_within_its_bound():
+    shape = ProceduralSource().draw(0, np.random.default_rng(1))
+    config = RandomizeConfig(taper=0.0, lean=0.0, stretch=0.25)
+    ratios = np.array([deform_shape(shape, np.random.default_rng(s), config).size / shape.size for s in range(40)])
+    assert ratios.min() >= 1 / 1.25 - 1e-9 and ratios.max() <= 1.25 + 1e-9
+    assert ratios.std(axis=0).min() > 0.05  # every axis varies, independently
+    assert abs(np.corrcoef(ratios[:, 0], ratios[:, 2])[0, 1]) < 0.5
+
+
+def test_cameras_are_drawn_within_their_ranges():
+    config = RandomizeConfig()
+    base = ScannerConfig()
+    cams = [draw_scanner(base, np.random.default_rng(s), config) for s in range(50)]
+    scales = np.array([c.noise[0] / base.noise[0] for c in cams])
+    assert config.noise_scale[0] <= scales.min() and scales.max() <= config.noise_scale[1]
+    assert scales.max() / scales.min() > 2
+    assert all(config.views[0] <= c.views <= config.views[1] for c in cams)
+    assert all(config.max_range[0] <= c.max_range <= config.max_range[1] for c in cams)
+    assert len({c.views for c in cams}) > 10 and all(c.fov == base.fov for c in cams)
+
+
+def test_randomized_synth_same_bytes_and_recorded(tmp_path):
+    config = replace(SMALL, randomize=RandomizeConfig())
+    generate_dataset(tmp_path / "a", config, workers=1, source=BoxSource)
+    generate_dataset(tmp_path / "b", config, workers=2, source=BoxSource)
+    generate_dataset(tmp_path / "plain", SMALL, workers=1, source=BoxSource)
+    assert _files(tmp_path / "a") == _files(tmp_path / "b")
+    assert read_meta(tmp_path / "a")["params"]["randomize"]["taper"] == RandomizeConfig().taper
+    assert "randomize" not in read_meta(tmp_path / "plain")["params"]
+    layout = (tmp_path / "a" / "layouts" / "synth_00000.json").read_text()
+    assert '"scanner"' in layout and '"scanner"' not in (tmp_path / "plain" / "layouts" / "synth_00000.json").read_text()
+    assert _files(tmp_path / "a")["scenes/synth_00000.npz"] != _files(tmp_path / "plain")["scenes/synth_00000.npz"]
+
+
+def test_cli_randomize(tmp_path):
+    assert main(["synth", "--out", str(tmp_path / "r"), "--scenes", "1", "--points", "2000", "--randomize"]) in (None, 0)
+    assert "randomize" in read_meta(tmp_path / "r")["params"]
