@@ -96,6 +96,7 @@ def _cmd_synth(args: argparse.Namespace) -> None:
         library_keep=tuple(args.library_keep),
         library_drop=tuple(args.library_drop),
         room=LAYOUTS[args.layout],
+        sensor=args.sensor,
     )
     generate_dataset(Path(args.out), config, workers=args.workers)
 
@@ -278,6 +279,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("walls", "scatter"), default="walls",
                    help="walls: furnished as people do (default); scatter: small rooms packed with objects "
                         "anywhere at any heading")
+    p.add_argument("--sensor", choices=("walk", "tripod", "fused"), default="walk",
+                   help="walk: a hand-held depth camera (default); tripod: a terrestrial laser scanner from 2-4 "
+                        "stations; fused: ScanNet-like, the vertices of the walk's frames fused into a mesh")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")

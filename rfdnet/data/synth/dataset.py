@@ -27,9 +27,11 @@ from tqdm import tqdm
 
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
+from rfdnet.data.synth.fusion import FusedConfig, scan_fused
 from rfdnet.data.synth.room import RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
+from rfdnet.data.synth.tripod import TripodConfig, scan_tripod, tripod_stations
 from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
 
@@ -37,6 +39,10 @@ if TYPE_CHECKING:
     from rfdnet.data.shapes.library import LibrarySource
 
 SOURCE_NAME = "synth"
+
+# walk: a hand-held depth camera (scanner.py); tripod: a terrestrial laser scanner (tripod.py);
+# fused: ScanNet-like, the vertices of the walk's depth frames fused into a mesh (fusion.py).
+SENSORS = ("walk", "tripod", "fused")
 
 
 @dataclass
@@ -53,7 +59,10 @@ class SynthConfig:
     # ScanNet labels only what was scanned: objects with fewer points stay unlabelled background.
     min_object_fraction: float = 5e-4                 # of num_points; 40 points of 80K
     room: RoomConfig = field(default_factory=RoomConfig)
-    scanner: ScannerConfig = field(default_factory=ScannerConfig)
+    scanner: ScannerConfig = field(default_factory=ScannerConfig)   # the walk, and fused's frames
+    sensor: str = "walk"                              # one of SENSORS
+    tripod: TripodConfig = field(default_factory=TripodConfig)
+    fused: FusedConfig = field(default_factory=FusedConfig)
 
 
 class MixedSource:
@@ -133,17 +142,15 @@ def split_scenes(num_scenes: int, seed: int, fractions: tuple[float, float, floa
 
 
 def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tuple[Scene, list[ObjectShape], dict]:
-    """Furnish, walk and scan room `index`.
+    """Furnish room `index` and scan it with `config.sensor`.
 
     -> the scene, the shape of each labelled object (rows of scene.boxes), and a JSON-ready
     record of the layout (room, objects with kind and source, distractors).
     """
+    _check_sensor(config.sensor)
     rng = scene_rng(config.seed, index)
     layout = generate_layout(source, rng, config.room)
-    targets = np.array([o.box[:3] for o in layout.objects])
-    trajectory = walk_trajectory(layout.is_free, layout.room.bounds, rng, config.scanner, targets)
-    meshes, labels = layout.scan_meshes()
-    points, instances = scan_room(meshes, labels, trajectory, rng, config.num_points, config.scanner)
+    points, instances, views = scan_layout(layout, rng, config)
 
     labelled = layout.labelled
     counts = np.bincount(instances[instances >= 0], minlength=len(labelled))
@@ -166,8 +173,30 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
         box_classes=classes,
         shape_ids=np.array([f"{sid}_{k:02d}" for k in range(len(kept))], dtype=str),
     )
-    record = _layout_record(sid, layout, keep, counts, len(trajectory))
+    record = _layout_record(sid, layout, keep, counts, views)
     return scene, [o.shape for o in kept], record
+
+
+def scan_layout(layout: RoomLayout, rng: np.random.Generator,
+                config: SynthConfig) -> tuple[np.ndarray, np.ndarray, int]:
+    """Scan a furnished room with `config.sensor` -> points (N, 3) float32, instance ids (N,) int32
+    (index into layout.labelled, -1 for background), and the number of views or stations."""
+    meshes, labels = layout.scan_meshes()
+    if config.sensor == "tripod":
+        stations = tripod_stations(layout.is_free, layout.room.bounds, rng, config.tripod)
+        return *scan_tripod(meshes, labels, stations, rng, config.num_points, config.tripod), len(stations)
+    targets = np.array([o.box[:3] for o in layout.objects])
+    trajectory = walk_trajectory(layout.is_free, layout.room.bounds, rng, config.scanner, targets)
+    if config.sensor == "fused":
+        points, instances = scan_fused(meshes, labels, trajectory, rng, config.num_points, config.scanner, config.fused)
+    else:
+        points, instances = scan_room(meshes, labels, trajectory, rng, config.num_points, config.scanner)
+    return points, instances, len(trajectory)
+
+
+def _check_sensor(sensor: str) -> None:
+    if sensor not in SENSORS:
+        raise InputError(f"unknown sensor {sensor!r}; choose one of {', '.join(SENSORS)}")
 
 
 def _layout_record(sid: str, layout: RoomLayout, keep: np.ndarray, counts: np.ndarray, views: int) -> dict:
@@ -276,6 +305,7 @@ def _check(config: SynthConfig, workers: int) -> None:
         raise InputError(f"need at least 1 point per scan, got {config.num_points}")
     if workers < 1:
         raise InputError(f"need at least 1 worker, got {workers}")
+    _check_sensor(config.sensor)
     fractions = config.split_fractions
     if len(fractions) != 3 or min(fractions) < 0 or abs(sum(fractions) - 1.0) > 1e-6:
         raise InputError(f"split fractions must be three numbers >= 0 that sum to 1, got {fractions}")
@@ -309,6 +339,14 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
             del params[key]
     if params["room"]["layout"] == "walls":
         del params["room"]["layout"]
+    # The sensor and its settings, only for another than the walk; the walk's live in "scanner".
+    for sensor in ("tripod", "fused"):
+        if config.sensor != sensor:
+            del params[sensor]
+    if config.sensor == "walk":
+        del params["sensor"]
+    elif config.sensor == "tripod":
+        del params["scanner"]
     if fallback:  # absent for a library with everything, so such datasets keep their bytes
         params["procedural_fallback"] = fallback
     return json.loads(json.dumps(params))  # tuples as lists, as read back from meta.json

@@ -76,16 +76,8 @@ def walk_trajectory(
     stand at the nearest waypoint instead (only the poses matter to the scan). Raises ValueError
     when no free floor is found.
     """
-    samples = rng.uniform(bounds[0], bounds[1], size=(2048, 2))
-    for margin in (config.wall_margin, config.wall_margin / 2, 0.0):
-        candidates = samples[is_free(samples, margin)]
-        if len(candidates):
-            break
-    else:
-        raise ValueError("no free floor to walk on")
-    # Farthest-point waypoints cover the floor.
-    count = min(config.waypoints, len(candidates))
-    path = _tour(candidates[fpsample.fps_sampling(candidates, count, start_idx=int(rng.integers(len(candidates))))])
+    waypoints, margin = spread_on_floor(is_free, bounds, rng, config.waypoints, config.wall_margin)
+    path = _tour(waypoints)
     legs = np.linalg.norm(np.diff(path, axis=0), axis=1)
     arc = np.concatenate([[0.0], np.cumsum(legs)])
     s = (np.arange(config.views) + 0.5) / config.views * max(arc[-1], 1e-9)
@@ -104,6 +96,29 @@ def walk_trajectory(
     if targets is not None and len(targets):
         _aim(positions, yaw, pitch, np.asarray(targets, dtype=np.float64), rng, config)
     return Trajectory(positions, yaw, pitch)
+
+
+def spread_on_floor(
+    is_free: Callable[[np.ndarray, float], np.ndarray],
+    bounds: np.ndarray,
+    rng: np.random.Generator,
+    count: int,
+    margin: float,
+) -> tuple[np.ndarray, float]:
+    """Up to `count` farthest-point spots (K, 2) on the free floor, `margin` clear of walls and
+    furniture where possible (else half of it, else none), and the margin they keep.
+
+    is_free and bounds as for walk_trajectory. Raises ValueError when no free floor is found.
+    """
+    samples = rng.uniform(bounds[0], bounds[1], size=(2048, 2))
+    for margin in (margin, margin / 2, 0.0):
+        candidates = samples[is_free(samples, margin)]
+        if len(candidates):
+            break
+    else:
+        raise ValueError("no free floor to stand on")
+    count = min(count, len(candidates))
+    return candidates[fpsample.fps_sampling(candidates, count, start_idx=int(rng.integers(len(candidates))))], margin
 
 
 def _aim(positions: np.ndarray, yaw: np.ndarray, pitch: np.ndarray, targets: np.ndarray,
@@ -135,6 +150,15 @@ def _tour(points: np.ndarray) -> np.ndarray:
     return points[order]
 
 
+def camera_axes(trajectory: Trajectory) -> np.ndarray:
+    """Camera axes of every view, (V, 3, 3): rows forward, right, up in the scene frame."""
+    yaw, pitch = trajectory.yaw, trajectory.pitch
+    forward = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], -1)
+    right = np.stack([np.sin(yaw), -np.cos(yaw), np.zeros_like(yaw)], -1)
+    up = np.cross(right, forward)
+    return np.stack([forward, right, up], axis=1)
+
+
 def camera_rays(trajectory: Trajectory, config: ScannerConfig = ScannerConfig()) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole rays through the pixel centres of every view.
 
@@ -147,12 +171,7 @@ def camera_rays(trajectory: Trajectory, config: ScannerConfig = ScannerConfig())
     # Camera frame: x forward, y right, z up; unit rays there, then one rotation per view.
     local = np.stack([np.ones_like(uu), uu, vv], axis=-1).reshape(-1, 3)
     local /= np.linalg.norm(local, axis=1, keepdims=True)
-    yaw, pitch = trajectory.yaw, trajectory.pitch
-    forward = np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], -1)
-    right = np.stack([np.sin(yaw), -np.cos(yaw), np.zeros_like(yaw)], -1)
-    up = np.cross(right, forward)
-    frames = np.stack([forward, right, up], axis=1)  # (V, 3, 3), rows are the camera axes
-    directions = (local @ frames).reshape(-1, 3)
+    directions = (local @ camera_axes(trajectory)).reshape(-1, 3)
     origins = np.repeat(trajectory.positions, len(local), axis=0)
     return origins, directions
 
@@ -161,6 +180,47 @@ def depth_sigma(depth: np.ndarray, config: ScannerConfig = ScannerConfig()) -> n
     """Standard deviation of the depth noise, metres, at `depth` metres."""
     a, b, c = config.noise
     return a + b * (np.asarray(depth) - c) ** 2
+
+
+def merge_meshes(meshes: list[trimesh.Trimesh], mesh_labels: np.ndarray) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """All `meshes` as one mesh to cast rays at, and the label (F,) int64 of each of its faces.
+
+    mesh_labels: (L,) int, one per mesh (-1 for background).
+    """
+    mesh_labels = np.asarray(mesh_labels, dtype=np.int64)
+    if len(mesh_labels) != len(meshes):
+        raise ValueError(f"{len(meshes)} meshes but {len(mesh_labels)} labels")
+    scene = trimesh.Trimesh(
+        np.concatenate([m.vertices for m in meshes]),
+        np.concatenate([m.faces + off for m, off in zip(meshes, np.cumsum([0] + [len(m.vertices) for m in meshes]))]),
+        process=False,
+    )
+    return scene, np.repeat(mesh_labels, [len(m.faces) for m in meshes])
+
+
+def first_hits(
+    scene: trimesh.Trimesh, origins: np.ndarray, directions: np.ndarray, min_range: float, max_range: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where rays first meet `scene`, Embree ray casting.
+
+    origins, directions: (R, 3), unit directions -> ray indices (H,), the triangle each hit (H,) and
+    its distance along the ray (H,) float64, for the rays that hit within [min_range, max_range].
+    """
+    if not trimesh.ray.has_embree:
+        raise RuntimeError("the scanner needs Embree ray casting: pip install embreex")
+    from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+    triangles = RayMeshIntersector(scene).intersects_first(origins, directions)
+    hit = np.flatnonzero(triangles >= 0)
+    tri = triangles[hit]
+    # Distance to the hit triangle's plane along the ray: t = n.(v0 - o) / n.d
+    normals = scene.face_normals[tri]
+    facing = np.einsum("ij,ij->i", normals, directions[hit])
+    along = np.einsum("ij,ij->i", normals, scene.triangles[tri, 0] - origins[hit])
+    ok = np.abs(facing) > 1e-9
+    depth = np.where(ok, along / np.where(ok, facing, 1.0), 0.0)
+    keep = ok & (depth >= min_range) & (depth <= max_range)
+    return hit[keep], tri[keep], depth[keep]
 
 
 def scan_room(
@@ -179,32 +239,9 @@ def scan_room(
     so surfaces near the camera path stay denser, as in a real scan; each drawn return gets its
     own depth noise; outliers are labelled -1. Raises ValueError when no ray hits anything.
     """
-    if not trimesh.ray.has_embree:
-        raise RuntimeError("the scanner needs Embree ray casting: pip install embreex")
-    from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-    mesh_labels = np.asarray(mesh_labels, dtype=np.int64)
-    if len(mesh_labels) != len(meshes):
-        raise ValueError(f"{len(meshes)} meshes but {len(mesh_labels)} labels")
-    scene = trimesh.Trimesh(
-        np.concatenate([m.vertices for m in meshes]),
-        np.concatenate([m.faces + off for m, off in zip(meshes, np.cumsum([0] + [len(m.vertices) for m in meshes]))]),
-        process=False,
-    )
-    face_labels = np.repeat(mesh_labels, [len(m.faces) for m in meshes])
-
+    scene, face_labels = merge_meshes(meshes, mesh_labels)
     origins, directions = camera_rays(trajectory, config)
-    triangles = RayMeshIntersector(scene).intersects_first(origins, directions)
-    hit = np.flatnonzero(triangles >= 0)
-    tri = triangles[hit]
-    # Distance to the hit triangle's plane along the ray: t = n.(v0 - o) / n.d
-    normals = scene.face_normals[tri]
-    facing = np.einsum("ij,ij->i", normals, directions[hit])
-    along = np.einsum("ij,ij->i", normals, scene.triangles[tri, 0] - origins[hit])
-    ok = np.abs(facing) > 1e-9
-    depth = np.where(ok, along / np.where(ok, facing, 1.0), 0.0)
-    keep = ok & (depth >= config.min_range) & (depth <= config.max_range)
-    hit, tri, depth = hit[keep], tri[keep], depth[keep]
+    hit, tri, depth = first_hits(scene, origins, directions, config.min_range, config.max_range)
     if len(hit) == 0:
         raise ValueError("the scan saw nothing: no ray hit a surface within range")
 
@@ -223,3 +260,30 @@ def scan_room(
     labels = np.concatenate([labels, np.full(num_outliers, -1)])
     order = rng.permutation(num_points)
     return points[order].astype(np.float32), labels[order].astype(np.int32)
+
+
+def depth_images(
+    meshes: list[trimesh.Trimesh],
+    mesh_labels: np.ndarray,
+    trajectory: Trajectory,
+    rng: np.random.Generator,
+    config: ScannerConfig = ScannerConfig(),
+) -> tuple[np.ndarray, np.ndarray]:
+    """The views of `trajectory` as noisy depth images, every pixel rather than a sample of them.
+
+    -> ranges (V, H, W) float64, metres along each pixel's ray (camera_rays order), NaN where no
+    return came back; labels (V, H, W) int32 of the mesh each return lies on, flying pixels -1.
+    Noise and flying pixels as scan_room gives its drawn returns.
+    """
+    scene, face_labels = merge_meshes(meshes, mesh_labels)
+    origins, directions = camera_rays(trajectory, config)
+    hit, tri, depth = first_hits(scene, origins, directions, config.min_range, config.max_range)
+    ranges = np.full(len(origins), np.nan)
+    labels = np.full(len(origins), -1, dtype=np.int32)
+    ranges[hit] = depth + rng.normal(0.0, 1.0, len(hit)) * depth_sigma(depth, config)
+    labels[hit] = face_labels[tri]
+    flying = hit[rng.random(len(hit)) < config.outlier_fraction]
+    ranges[flying] = rng.uniform(config.min_range, np.maximum(ranges[flying], config.min_range))
+    labels[flying] = -1
+    shape = (len(trajectory), config.height, config.width)
+    return ranges.reshape(shape), labels.reshape(shape)

@@ -1,3 +1,4 @@
+import hashlib
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -5,10 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rfdnet.cli import main
+from rfdnet.cli import build_parser, main
 from rfdnet.data.scene import load_shape, load_shape_mesh, load_scene, read_meta, read_split, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset, split_scenes
+from rfdnet.data.synth.fusion import FusedConfig
 from rfdnet.data.synth.scanner import ScannerConfig
+from rfdnet.data.synth.tripod import TripodConfig
 from rfdnet.errors import InputError
 from tests.data.synth.test_room import BoxSource
 
@@ -47,6 +50,48 @@ def test_writes_the_dataset_root(dataset):
         layout = json.loads((dataset / "layouts" / f"{sid}.json").read_text())
         assert [o["shape_id"] for o in layout["objects"]] == list(scene.shape_ids)
         assert np.allclose([o["box"] for o in layout["objects"]], scene.boxes, atol=1e-4)
+
+
+# meta.json of SMALL as written before the sensor choice (commit be50c27): a default walk keeps it.
+SMALL_META_SHA256 = "f199f8f01c0a4771ac36bf0006467af4c17d148a78914848787c4b5c7917bcb6"
+
+
+def test_the_default_walk_records_no_sensor(dataset):
+    params = read_meta(dataset)["params"]
+    assert not {"sensor", "tripod", "fused"} & set(params)
+    assert hashlib.sha256((dataset / "meta.json").read_bytes()).hexdigest() == SMALL_META_SHA256
+
+
+@pytest.mark.parametrize("sensor, config", [
+    ("tripod", {"tripod": TripodConfig(step=1.5, voxel=0.03)}),
+    ("fused", {"fused": FusedConfig(voxel=0.05)}),
+])
+def test_other_sensors_record_themselves_and_repeat_their_bytes(tmp_path, sensor, config):
+    small = replace(SMALL, sensor=sensor, **config)
+    a, b = tmp_path / "a", tmp_path / "b"
+    generate_dataset(a, small, workers=1, source=BoxSource)
+    generate_dataset(b, small, workers=1, source=BoxSource)
+    assert _files(a) == _files(b)
+    params = read_meta(a)["params"]
+    assert params["sensor"] == sensor and sensor in params
+    assert not ({"tripod", "fused"} - {sensor}) & set(params)
+    assert ("scanner" in params) == (sensor == "fused")  # the fused frames are the walk's
+    scene = load_scene(scene_path(a, "synth_00000"))
+    assert len(scene.points) == 5000 and scene.num_objects >= 1
+    with pytest.raises(InputError, match="sensor"):  # another sensor is another dataset
+        generate_dataset(a, replace(small, sensor="walk"), workers=1, source=BoxSource)
+
+
+def test_an_unknown_sensor_is_refused(tmp_path):
+    with pytest.raises(InputError, match="unknown sensor 'lidar'; choose one of walk, tripod, fused"):
+        generate_dataset(tmp_path / "x", replace(SMALL, sensor="lidar"), workers=1, source=BoxSource)
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_sensor_flag():
+    args = ["synth", "--out", "x", "--scenes", "1"]
+    assert build_parser().parse_args(args).sensor == "walk"
+    assert build_parser().parse_args([*args, "--sensor", "tripod"]).sensor == "tripod"
 
 
 def test_same_seed_same_bytes_whatever_the_workers(dataset, tmp_path):
@@ -116,6 +161,7 @@ def _exit_code(argv: list[str]) -> int:
     ["--scenes", "2", "--points", "-5"],
     ["--scenes", "2", "--cad-fraction", "2"],
     ["--scenes", "2", "--shape-library", "/nonexistent/library"],
+    ["--scenes", "2", "--sensor", "lidar"],
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(tmp_path, capsys, args):
     assert _exit_code(["synth", "--out", str(tmp_path / "x"), *args]) == 2

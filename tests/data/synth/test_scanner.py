@@ -157,13 +157,21 @@ def test_scanned_room_points_lie_in_their_boxes():
         meshes, mesh_labels = layout.scan_meshes()
         points, labels = scan_room(meshes, mesh_labels, trajectory, rng, 20_000, config)
         assert len(points) == 20_000
-        seen = 0
-        for k, obj in enumerate(layout.labelled):
-            mine = points[labels == k]
-            if len(mine) >= 20:
-                seen += 1
-                assert points_in_box(mine, obj.box, 0.05).mean() >= 0.98
-        assert seen >= 0.8 * len(layout.labelled)
+        assert_objects_in_their_boxes(layout, points, labels, 0.05)
+
+
+def assert_objects_in_their_boxes(layout, points: np.ndarray, labels: np.ndarray, margin: float,
+                                  share: float = 0.98, seen: float = 0.8) -> None:
+    """Each labelled object with 20 points or more has `share` of them in its box grown by `margin`,
+    and at least `seen` of the objects have that many; no label names a missing object."""
+    found = 0
+    for k, obj in enumerate(layout.labelled):
+        mine = points[labels == k]
+        if len(mine) >= 20:
+            found += 1
+            assert points_in_box(mine, obj.box, margin).mean() >= share
+    assert found >= seen * len(layout.labelled)
+    assert set(np.unique(labels).tolist()) <= {-1, *range(len(layout.labelled))}
 
 
 def test_rays_cover_the_field_of_view():
