@@ -34,8 +34,8 @@ CHUNK = 1 << 20    # cells projected into a frame at once: bounds the working me
 class FusedConfig:
     voxel: float = 0.02        # TSDF cell, metres: vh_clean_2 vertices lie a few cm apart
     truncation: float = 3.5    # band half-width in voxels (KinectFusion's mu): wider than the depth noise
-    # Pieces of the mesh with fewer vertices are dropped, as ScanNet's cleaning drops floaters
-    # (flying pixels seen by one frame); 100 vertices at 2 cm is a patch of about 20 x 20 cm.
+    # Pieces of the mesh with fewer vertices are dropped, as a cleaned reconstruction drops
+    # floaters (flying pixels no other frame carved); 100 vertices at 2 cm: a patch of ~20 x 20 cm.
     min_component: int = 100
 
 
@@ -63,10 +63,10 @@ def band_cells(points: np.ndarray, origins: np.ndarray, origin: np.ndarray, voxe
     directions = points - origins
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     span = np.ceil((points.max(axis=0) - origin) / voxel + truncation + 2).astype(np.int64)
-    marked = np.zeros(int(np.prod(span)), dtype=bool)  # a byte per cell of the scanned box
+    marked = np.zeros(int(np.prod(span)), dtype=bool)  # a byte per cell of the returns' bounding box
     at = ((points - origin) / voxel).astype(np.float32)  # in cells
     directions = directions.astype(np.float32)
-    for t in np.arange(-truncation, truncation + 1e-9, 0.5):  # half-cell steps miss no cell
+    for t in np.arange(-truncation, truncation + 1e-9, 0.5):  # half-cell steps along each ray
         ijk = np.rint(at + np.float32(t) * directions).astype(np.int64)
         marked[(ijk[:, 0] * span[1] + ijk[:, 1]) * span[2] + ijk[:, 2]] = True
     keys = np.flatnonzero(marked)
@@ -165,10 +165,14 @@ def extract_surface(volume: TSDFVolume) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
     vertices, faces, _, _ = marching_cubes(dense, level=0.0)
     ends = [tuple(np.clip(f(vertices).astype(np.int64), 0, np.array(shape) - 1).T) for f in (np.floor, np.ceil)]
-    good = known[ends[0]] & known[ends[1]]
-    faces = faces[good[faces].all(axis=1)]
-    renumber = np.cumsum(good) - 1
-    return volume.origin + (vertices[good] + lo) * volume.voxel, renumber[faces].astype(np.int64)
+    return keep_vertices(volume.origin + (vertices + lo) * volume.voxel, faces, known[ends[0]] & known[ends[1]])
+
+
+def keep_vertices(vertices: np.ndarray, faces: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mesh (V, 3), (F, 3) with only the vertices where `keep` (V,) and the faces among them
+    -> vertices (M, 3) float64, faces (F', 3) int64 renumbered."""
+    faces = faces[keep[faces].all(axis=1)]
+    return vertices[keep].astype(np.float64), (np.cumsum(keep) - 1)[faces].astype(np.int64)
 
 
 def large_components(faces: np.ndarray, num_vertices: int, least: int) -> np.ndarray:
@@ -185,9 +189,7 @@ def fuse(ranges: np.ndarray, trajectory: Trajectory, camera: ScannerConfig,
     """Depth images (V, H, W) as integrate takes them -> the fused mesh, cleaned of small pieces:
     vertices (M, 3) float64, faces (F, 3) int64."""
     vertices, faces = extract_surface(integrate(ranges, trajectory, camera, config))
-    keep = large_components(faces, len(vertices), config.min_component)
-    faces = faces[keep[faces].all(axis=1)]
-    return vertices[keep], (np.cumsum(keep) - 1)[faces]
+    return keep_vertices(vertices, faces, large_components(faces, len(vertices), config.min_component))
 
 
 def scan_fused(
