@@ -98,6 +98,7 @@ def _cmd_synth(args: argparse.Namespace) -> None:
         library_drop=tuple(args.library_drop),
         room=LAYOUTS[args.layout],
         randomize=RandomizeConfig() if args.randomize else None,
+        sensor=args.sensor,
     )
     generate_dataset(Path(args.out), config, workers=args.workers)
 
@@ -283,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--randomize", action="store_true",
                    help="draw shape proportions and warps and the camera's noise, range, height and views "
                         "anew per room (training data that generalizes)")
+    p.add_argument("--sensor", choices=("walk", "tripod", "fused"), default="walk",
+                   help="walk: a hand-held depth camera (default); tripod: a terrestrial laser scanner from 2-4 "
+                        "stations; fused: ScanNet-like, the vertices of the walk's frames fused into a mesh")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("show", help="render a scene file: points by instance, ground-truth boxes")
