@@ -275,9 +275,13 @@ def _write_index(root: Path, index: dict[str, dict]) -> None:
     write_text(root / INDEX_FILE, json.dumps(doc, indent=1) + "\n")
 
 
+DERIVED_FIELDS = {"catalog", "author_half"}
+
+
 def entry_field(entry: dict, key: str) -> str:
     """An index field as text, or one of two derived from it: "catalog", the file a model came from
-    without its extension ('BlendSwap-CC-0' for 'BlendSwap-CC-0.sh3f:models/chair.obj'), and
+    without its extension ('BlendSwap-CC-0' for 'BlendSwap-CC-0.sh3f:models/chair.obj'; for mesh
+    folders and ShapeNet, the model file's own name), and
     "author_half", "0" or "1" by the CRC-32 of the author's name (a split of the authors in two)."""
     if key == "catalog":
         return Path(str(entry.get("origin", "")).split(":")[0]).stem
@@ -304,6 +308,10 @@ def select_entries(entries: list[dict], keep: Iterable[str] = (), drop: Iterable
     "catalog" (entry_field). Held-out splits: keep one catalogue for testing, drop it for training.
     """
     wanted, unwanted = parse_selection(keep), parse_selection(drop)
+    # A mistyped field would match nothing and so drop nothing: a held-out catalogue in the training rooms.
+    known = {key for e in entries for key in e} | DERIVED_FIELDS
+    if unknown := sorted((set(wanted) | set(unwanted)) - known):
+        raise InputError(f"library selection: no field {', '.join(unknown)}; known: {', '.join(sorted(known))}")
     return [e for e in entries
             if all(entry_field(e, k) in v for k, v in wanted.items())
             and not any(entry_field(e, k) in v for k, v in unwanted.items())]

@@ -29,7 +29,7 @@ from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.synth.fusion import FusedConfig, scan_fused
 from rfdnet.data.synth.randomize import RandomizeConfig, RandomizedSource, draw_scanner, randomize_rng
-from rfdnet.data.synth.room import RoomConfig, RoomLayout, generate_layout
+from rfdnet.data.synth.room import LAYOUT_RULES, RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 from rfdnet.data.synth.tripod import TripodConfig, scan_tripod, tripod_stations
@@ -181,7 +181,7 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
         shape_ids=np.array([f"{sid}_{k:02d}" for k in range(len(kept))], dtype=str),
     )
     record = _layout_record(sid, layout, keep, counts, views)
-    if config.randomize is not None:
+    if config.randomize is not None and config.sensor != "tripod":  # the tripod reads no walk camera
         record["scanner"] = json.loads(json.dumps(asdict(config.scanner)))
     return scene, [o.shape for o in kept], record
 
@@ -322,6 +322,10 @@ def _check(config: SynthConfig, workers: int) -> None:
         raise InputError(f"cad fraction must lie in [0, 1], got {config.cad_fraction}")
     if config.shape_library is not None and not Path(config.shape_library).exists():
         raise InputError(f"{config.shape_library}: no such shape library")
+    if (config.library_keep or config.library_drop) and (config.shape_library is None or config.cad_fraction == 0):
+        raise InputError("a library selection (keep/drop) needs a shape library and a cad fraction above 0")
+    if config.room.layout not in LAYOUT_RULES:
+        raise InputError(f"unknown layout rule {config.room.layout!r}; choose one of {', '.join(LAYOUT_RULES)}")
 
 
 def _prepare_root(out: Path) -> None:

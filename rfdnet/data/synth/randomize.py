@@ -6,6 +6,7 @@ and warped (tapered and leaned) by a map of space that is one-to-one and keeps o
 watertight mesh stays watertight and every occupancy label stays true after the same map; the
 walking camera's noise, outliers, range, height, pitch and number of views are drawn per room.
 
+The camera draws apply to the walk and to the fused sensor's frames; the tripod keeps its own.
 The draws come from their own stream, seeded by (seed, room), so a dataset without randomization
 keeps its bytes and a randomized one is as reproducible as any other.
 """
@@ -19,10 +20,10 @@ import trimesh
 import trimesh.remesh
 
 from rfdnet.data.scene import ShapeSamples
+from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.data.synth.scanner import ScannerConfig
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 
-QUERY_BOUND = 0.55  # occupancy queries stay in [-0.55, 0.55]^3 (ShapeSamples)
 # Longest edge before the warp, canonical units: the bend a flat face misses is below
 # taper * MAX_EDGE^2 / 4 = 0.6 mm on a 1 m object.
 MAX_EDGE = 0.08

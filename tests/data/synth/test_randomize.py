@@ -26,9 +26,11 @@ def test_the_warp_is_one_to_one_and_keeps_orientation():
     jacobian = np.stack([(warp_points(points + step * e, taper, lean) - warp_points(points, taper, lean)) / step
                          for e in np.eye(3)], axis=2)
     assert np.linalg.det(jacobian).min() > 0.5
-    # One-to-one: distinct points stay apart (the nearest pair does not collapse).
+    # One-to-one: z is kept, and at each z the map is an invertible affine map of (x, y).
     warped = warp_points(points, taper, lean)
-    assert np.linalg.norm(warped[:1000] - warped[1000:], axis=1).min() > 0
+    z = points[:, 2:3]
+    back = (warped[:, :2] - lean * (z + 0.5)) / (1 + taper * z)
+    np.testing.assert_allclose(back, points[:, :2], atol=1e-12)
 
 
 @pytest.mark.parametrize("class_id", range(NUM_CLASSES))

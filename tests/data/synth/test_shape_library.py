@@ -147,6 +147,8 @@ def test_library_selection_keeps_and_drops_by_field(full_library):
     assert len(LibrarySource(full_library, drop=["class=chair"])) == len(LibrarySource(full_library)) - 1
     with pytest.raises(InputError, match="FIELD=VALUE"):
         select_entries(entries, keep=["chair"])
+    with pytest.raises(InputError, match="no field catalgo"):  # a typo must not let a held-out set in
+        select_entries(entries, drop=["catalgo=BlendSwap-CC-BY"])
 
 
 def test_synth_draws_only_the_selected_shapes(full_library, tmp_path, capsys):
@@ -163,3 +165,6 @@ def test_synth_draws_only_the_selected_shapes(full_library, tmp_path, capsys):
                  "--library-keep", "class=nothing"]) == 2
     assert "no shape is left" in capsys.readouterr().err
     assert not (tmp_path / "none").exists()
+    assert main(["synth", "--out", str(tmp_path / "nolib"), "--scenes", "1", "--library-drop", "class=chair"]) == 2
+    assert "needs a shape library" in capsys.readouterr().err
+    assert not (tmp_path / "nolib").exists()
