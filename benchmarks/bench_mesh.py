@@ -1,6 +1,8 @@
-"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid.
+"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid; then the simplified
+meshes that `rfdnet infer` and `rfdnet demo` write against the full ones.
 
-    python benchmarks/bench_mesh.py --weights W --data DIR [--scenes 2] [--report docs/results/mesh.md]
+    python benchmarks/bench_mesh.py --weights W --data DIR [--scenes 2] [--rooms 2] [--report docs/results/mesh.md]
+    python benchmarks/bench_mesh.py --only simplify --weights W [--rooms 2]   # that section alone, the rest kept
 
 The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
 occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
@@ -8,30 +10,50 @@ occupancy queries per object of MISE (from 32^3) and of evaluating every grid po
 of the two occupancy grids the meshes are cut from (grid points with p > 0.5). Then the decoder in
 bfloat16 (`rfdnet.model.precision`) against float32, both by MISE: seconds, the grid IoU, and how
 far apart the two meshes are.
+
+Simplification (rfdnet.mesh.simplify): the demo room (rfdnet demo's seed) and --rooms - 1 further
+synthetic rooms through the weights at 128^3 (objects with detection scores above 0.5, as `rfdnet
+infer` writes them), each full mesh simplified to within each of ERRORS_MM: faces, seconds, the
+Hausdorff distance measured afresh (other samples, exact point-to-face distances above half the
+bound), watertightness, and the occupancy IoU at 32^3 of the simplified solid against the full one
+in the object's canonical frame (rfdnet.eval.reconstruction.voxel_iou, the paper's IoU). Then the
+demo room's viewer.html and scene.glb, written from the full meshes and from the default's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from rfdnet.api import DEFAULT_SCORE_THRESHOLD
+from rfdnet.api import DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, load_model
+from rfdnet.commands.demo import DEMO_POINTS, DEMO_SEED
+from rfdnet.commands.infer import write_outputs
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.dataset import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
+from rfdnet.data.synth.dataset import SynthConfig, generate_scene
+from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, InputError, run_script
 from rfdnet.fileio import write_text
-from rfdnet.geometry.transforms import QUERY_BOUND
+from rfdnet.eval.reconstruction import voxel_iou
+from rfdnet.geometry.transforms import QUERY_BOUND, canonical_mesh
 from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
-from rfdnet.pipeline import detect, mesh_levels, shape_codes
+from rfdnet.mesh.simplify import is_closed, surface_gap as hausdorff_gap
+from rfdnet.pipeline import detect, mesh_levels, shape_codes, simplified
 from rfdnet.weights import load_weights
 
 SURFACE_SAMPLES = 20_000
+ERRORS_MM = (5.0, 10.0)
+ROOM_SEEDS = (DEMO_SEED, 7_200_001, 7_200_002, 7_200_003)  # the demo's, then seeds no training run used
+SIMPLIFY_HEADING = "## Simplified meshes against the full ones"
 
 def grid_ious(a: torch.Tensor, b: torch.Tensor) -> list[float]:
     """Per object, IoU of the occupied points (logit > 0: above the object's iso-level, the fields
@@ -56,13 +78,91 @@ def timed(fn):
     return value, time.perf_counter() - start
 
 
+def simplification_section(weights: str, rooms: int, command: str) -> list[str]:
+    """The simplification benchmark (module docstring) -> its markdown lines."""
+    model = load_model(weights)
+    rows = {e: [] for e in ERRORS_MM}  # per error: (faces in, faces out, seconds, gap m, closed kept, iou)
+    sizes = {}
+    for seed in ROOM_SEEDS[:rooms]:
+        scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=DEMO_POINTS), ProceduralSource())
+        objects = [o for o in model.predict(scene.points, mesh_error_mm=0.0) if o.mesh is not None]
+        print(f"room {seed}: {len(objects)} meshes", flush=True)
+        for error in ERRORS_MM:
+            done = []
+            for obj in objects:
+                (mesh, seconds) = timed(lambda: simplified(obj.mesh, error / 1000))
+                gap = hausdorff_gap(obj.mesh.vertices, obj.mesh.faces, mesh.vertices, mesh.faces, limit=error / 2000,
+                                    spacing=0.001)
+                closed = is_closed(mesh.vertices, mesh.faces) or not is_closed(obj.mesh.vertices, obj.mesh.faces)
+                iou = voxel_iou(canonical_mesh(mesh, obj.box), canonical_mesh(obj.mesh, obj.box), 32)
+                rows[error].append((len(obj.mesh.faces), len(mesh.faces), seconds, gap, closed, iou))
+                done.append(dataclasses.replace(obj, mesh=mesh))
+            print(error, rows[error][-len(objects):], flush=True)
+            if seed == DEMO_SEED and error == DEFAULT_MESH_ERROR_MM:
+                for name, chosen in (("full", objects), ("simplified", done)):
+                    with tempfile.TemporaryDirectory() as folder:
+                        write_outputs(Path(folder) / "out", False, "demo room", scene.points, chosen, "bench")
+                        sizes[name] = {f: (Path(folder) / "out" / f).stat().st_size for f in ("viewer.html", "scene.glb")}
+    count = len(rows[ERRORS_MM[0]])
+    lines = [
+        "",
+        SIMPLIFY_HEADING,
+        "",
+        f"`{command}`: {count} meshes, the objects above detection score {DEFAULT_SCORE_THRESHOLD} of {rooms} synthetic "
+        f"rooms (the demo room, seed {DEMO_SEED}, and seeds {', '.join(map(str, ROOM_SEEDS[1:rooms]))}) at 128³, "
+        "each simplified to within each error bound (`--mesh-error-mm`, rfdnet.mesh.simplify). Measured error: the "
+        "Hausdorff distance of the two surfaces measured afresh (their vertices and random surface points, "
+        "other samples than the check in simplify); watertight: the simplified mesh is where the full one was. "
+        "IoU@32: occupancy IoU at 32³ of the simplified solid against the full one in the object's canonical frame "
+        "(`voxel_iou`, as reconstruction IoU is measured). Seconds per mesh on this machine.",
+        "",
+        "| bound | faces per mesh (full → simplified) | fewer faces | measured error mean / max | watertight "
+        "| IoU@32 mean | IoU@32 min | s / mesh |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for error in ERRORS_MM:
+        full, out, seconds, gaps, closed, ious = (np.array(c, dtype=np.float64) for c in zip(*rows[error]))
+        mark = " (default)" if error == DEFAULT_MESH_ERROR_MM else ""
+        lines.append(f"| {error:g} mm{mark} | {full.mean():,.0f} → {out.mean():,.0f} | {full.sum() / out.sum():.1f}× | "
+                     f"{1000 * gaps.mean():.2f} / {1000 * gaps.max():.2f} mm | {int(closed.sum())} of {len(closed)} | "
+                     f"{ious.mean():.4f} | {ious.min():.4f} | {seconds.mean():.2f} |")
+    if sizes:
+        lines += [
+            "",
+            f"The demo room's files from the same predictions, full meshes and simplified to {DEFAULT_MESH_ERROR_MM:g} mm "
+            "(viewer.html with the vendored plotly.js gl3d bundle, the scan thinned to a point per 2 cm):",
+            "",
+            "| meshes | viewer.html | scene.glb |",
+            "|---|---:|---:|",
+        ] + [f"| {name} | {s['viewer.html'] / 1e6:.1f} MB | {s['scene.glb'] / 1e6:.1f} MB |" for name, s in sizes.items()]
+    return lines
+
+
 def main() -> None:
     parser = ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--weights", required=True)
-    parser.add_argument("--data", required=True)
+    parser.add_argument("--data", default=None, help="dataset root of the MISE part's test scenes")
     parser.add_argument("--scenes", type=int, default=2)
+    parser.add_argument("--rooms", type=int, default=2, help="synthetic rooms of the simplification part")
+    parser.add_argument("--only", choices=("mise", "simplify"), default=None,
+                        help="run one part and keep the report's other section")
     parser.add_argument("--report", default="docs/results/mesh.md")
     args = parser.parse_args()
+    kept = Path(args.report).read_text() if args.only and Path(args.report).is_file() else ""
+    mise_lines, _, simplify_text = kept.partition("\n" + SIMPLIFY_HEADING + "\n")
+    if args.only != "mise":
+        command = f"python benchmarks/bench_mesh.py --only simplify --weights {args.weights} --rooms {args.rooms}"
+        simplify_text = "\n".join(simplification_section(args.weights, args.rooms, command)[2:]) + "\n"
+    if args.only != "simplify":
+        if args.data is None:
+            raise InputError("the MISE part needs --data (or --only simplify)")
+        mise_lines = mise_section(args)
+    write_text(args.report, mise_lines.rstrip("\n") + "\n\n" + SIMPLIFY_HEADING + "\n" + simplify_text.lstrip("\n"))
+    print(f"wrote {args.report}")
+
+
+def mise_section(args) -> str:
+    """The MISE benchmark (module docstring) -> its markdown text."""
     network = load_weights(args.weights).eval()
     sc, inference = network.config.shape, network.config.inference
 
@@ -118,9 +218,9 @@ def main() -> None:
         print(low_rows[-1], flush=True)
 
     lines = [
-        "# Mesh extraction: MISE against the dense grid",
+        "# Mesh extraction: MISE against the dense grid; simplified meshes against the full ones",
         "",
-        f"`python benchmarks/bench_mesh.py --weights {args.weights} --data {args.data} --scenes {args.scenes}` on "
+        f"`python benchmarks/bench_mesh.py --weights {args.weights} --data {args.data} --scenes {args.scenes} --rooms {args.rooms}` on "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
         f"({torch.get_num_threads()} threads).",
         "",
@@ -155,8 +255,7 @@ def main() -> None:
     for resolution, fs, bs, iou, iou_min, gap, gap_max, floor in low_rows:
         lines.append(f"| {resolution}³ | {fs:.3f} | {bs:.3f} | {fs / bs:.2f}× | {iou:.4f} | {iou_min:.4f} | "
                      f"{gap:.3f} | {gap_max:.3f} | {floor:.3f} |")
-    write_text(args.report, "\n".join(lines) + "\n")
-    print(f"wrote {args.report}")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

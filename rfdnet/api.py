@@ -24,12 +24,22 @@ from rfdnet.model.rfdnet import RfDNet
 from rfdnet.pipeline import at_resolution, reconstruct
 from rfdnet.weights import DEFAULT_WEIGHTS, load_weights, read_metadata
 
-__all__ = ["DEFAULT_SCORE_THRESHOLD", "DetectedObject", "Predictor", "load_model", "predict", "resolve_device"]
+__all__ = ["DEFAULT_MESH_ERROR_MM", "DEFAULT_SCORE_THRESHOLD", "DetectedObject", "Predictor", "load_model", "predict", "resolve_device"]
 
 # The detection score = objectness x class probability. 0.5 keeps the objects the network finds more
 # likely real and of their class than not; lower it for recall (the evaluation ranks everything,
 # threshold 0).
 DEFAULT_SCORE_THRESHOLD = 0.5
+# Meshes simplified to within 5 mm of marching cubes' (rfdnet.mesh.simplify): 5-10x fewer faces, occupancy
+# IoU at 32^3 against the full mesh 0.99 or more on average (docs/results/mesh.md).
+DEFAULT_MESH_ERROR_MM = 5.0
+
+
+def check_mesh_error(mesh_error_mm: float) -> float:
+    """mesh_error_mm in metres (0: full meshes); a negative, NaN or infinite one is an InputError."""
+    if not 0.0 <= mesh_error_mm < float("inf"):
+        raise InputError(f"mesh error must be a finite number of millimetres >= 0 (0: full meshes), got {mesh_error_mm}")
+    return mesh_error_mm / 1000
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
@@ -76,7 +86,7 @@ class Predictor:
 
     def predict(self, points: np.ndarray, resolution: int | None = None,
                 score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None,
-                voxel_size: float | None = None) -> list[DetectedObject]:
+                voxel_size: float | None = None, mesh_error_mm: float = DEFAULT_MESH_ERROR_MM) -> list[DetectedObject]:
         """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
@@ -85,11 +95,13 @@ class Predictor:
         max_points: points fed to the network (default the config's num_points). voxel_size: mesh
         detail in metres, the largest cell along each object's longest side; a small object then gets
         a coarser grid than `resolution`, which stays the finest (default the weights' setting, off
-        for the shipped ones).
+        for the shipped ones). mesh_error_mm: each mesh simplified to within this many millimetres of
+        marching cubes' full mesh, watertight (rfdnet.mesh.simplify); 0: the full meshes.
         """
         if not 0.0 <= score_threshold <= 1.0:
             raise InputError(f"score threshold must be in [0, 1], got {score_threshold}")
-        inference = at_resolution(self.inference, resolution)
+        inference = dataclasses.replace(at_resolution(self.inference, resolution),
+                                        mesh_max_error=check_mesh_error(mesh_error_mm))
         if voxel_size is not None:
             inference = dataclasses.replace(inference, mesh_voxel_size=voxel_size)
         batch = prepare_points(points, self.config, max_points).to(self.device)

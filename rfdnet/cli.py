@@ -33,6 +33,19 @@ def _non_negative_int(text: str) -> int:
     return _bounded_int(text, 0, "a non-negative integer")
 
 
+def _add_mesh_args(p: argparse.ArgumentParser) -> None:
+    """The mesh size options of the commands that write meshes (infer, demo)."""
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--mesh-error-mm", type=_positive_float, default=5.0, metavar="MM",
+                       help="simplify each mesh to within MM millimetres of the full marching cubes mesh, "
+                            "watertight (default 5)")
+    group.add_argument("--full-meshes", action="store_true", help="keep the full marching cubes meshes")
+
+
+def _mesh_error_mm(args: argparse.Namespace) -> float:
+    return 0.0 if args.full_meshes else args.mesh_error_mm
+
+
 def _add_model_args(p: argparse.ArgumentParser) -> None:
     """The options of every command that runs a trained model."""
     p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
@@ -134,7 +147,8 @@ def _cmd_demo(args: argparse.Namespace) -> None:
     from rfdnet.commands.demo import run_demo
 
     run_demo(args.out, seed=args.seed, weights=args.weights, resolution=args.resolution,
-             score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision)
+             score_threshold=args.score_threshold, device=args.device, force=args.force, precision=args.precision,
+             mesh_error_mm=_mesh_error_mm(args))
 
 
 def _cmd_bench(args: argparse.Namespace) -> None:
@@ -191,7 +205,8 @@ def _cmd_infer(args: argparse.Namespace) -> None:
 
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
-              force=args.force, precision=args.precision, voxel_size=args.voxel_size)
+              force=args.force, precision=args.precision, voxel_size=args.voxel_size,
+              mesh_error_mm=_mesh_error_mm(args))
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
@@ -292,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("--score-threshold", type=_unit_float, default=0.5,
                    help="objects listed and written score above it (default 0.5)")
+    _add_mesh_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
 
@@ -339,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--voxel-size", type=_positive_float, default=None, metavar="METRES",
                    help="mesh detail: the largest grid cell along each object's longest side, e.g. 0.01; small "
                         "objects get coarser grids, --resolution stays the finest (default: every object the full grid)")
+    _add_mesh_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_infer)
 

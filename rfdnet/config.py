@@ -146,6 +146,10 @@ class InferenceConfig:
     # mesh_upsampling_steps times) whose cells along its box's longest side are at most this many
     # metres, so that a bin and a sofa get the same detail per metre; 0: every object the full grid.
     mesh_voxel_size: float = 0.0
+    # Not in the paper: > 0 simplifies each placed mesh to within this many metres of the marching
+    # cubes mesh, both ways, keeping it watertight (rfdnet.mesh.simplify), after the scores; 0: the
+    # full marching cubes meshes. Weights store 0; `predict` and the commands set it (mesh_error_mm).
+    mesh_max_error: float = 0.0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
@@ -166,6 +170,9 @@ class InferenceConfig:
         if not 0.0 <= self.mesh_voxel_size < float("inf"):
             raise InputError(f"inference: mesh_voxel_size must be a finite number of metres >= 0 (0: off), "
                              f"got {self.mesh_voxel_size}")
+        if not 0.0 <= self.mesh_max_error < float("inf"):
+            raise InputError(f"inference: mesh_max_error must be a finite number of metres >= 0 (0: full meshes), "
+                             f"got {self.mesh_max_error}")
 
     def class_thresholds(self) -> tuple[float, ...]:
         """The mesh iso-level of each class -> (NC,) floats."""

@@ -3,7 +3,8 @@
 reconstruct runs, for each scene of a batch:
   3D NMS (detect) -> [box refiner] -> shape codes, z = 0 (shape_codes) -> MISE + marching cubes at
   each class's iso-level -> [mesh fit] -> [floor snap] -> placement by the boxes -> mean distance
-  of the object's points to its mesh -> [re-scoring by that agreement, rows sorted again].
+  of the object's points to its mesh -> [re-scoring by that agreement, rows sorted again] ->
+  [mesh simplification to a bounded error].
 The steps in brackets are not in the paper; each is a field of InferenceConfig (stored in the
 weights), and its off value gives the paper's method. The API, `rfdnet infer`, `rfdnet evaluate`,
 `rfdnet demo` and validation during training all run these functions.
@@ -28,6 +29,7 @@ from rfdnet.geometry.transforms import QUERY_BOUND, place_mesh
 from rfdnet.mesh.agreement import agreement, mean_point_distance
 from rfdnet.mesh.fit import fit_box
 from rfdnet.mesh.mise import extract_meshes
+from rfdnet.mesh.simplify import simplify
 from rfdnet.model.box_refiner import apply_refinement
 from rfdnet.model.detector import decode_boxes
 from rfdnet.model.group_align import cluster_points
@@ -156,6 +158,13 @@ def object_points(points: Tensor, encoded: dict[str, Tensor]) -> list[np.ndarray
     return [cloud[mask] for cloud, mask in zip(cluster, foreground)]
 
 
+def simplified(mesh: trimesh.Trimesh, max_error: float) -> trimesh.Trimesh:
+    """`mesh` with fewer faces, within `max_error` metres of it (rfdnet.mesh.simplify); empty as it is."""
+    if mesh.is_empty:
+        return mesh
+    return trimesh.Trimesh(*simplify(mesh.vertices, mesh.faces, max_error), process=False)
+
+
 def fit_boxes(clouds: list[np.ndarray], meshes: list[trimesh.Trimesh], boxes: np.ndarray, iterations: int
               ) -> np.ndarray:
     """Each box moved so that its canonical mesh meets its object's points (rfdnet.mesh.fit.fit_box).
@@ -218,6 +227,10 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
             boxes = snap_to_floor(boxes, floor_height(points[b, :, :3].cpu().numpy()), inference.floor_snap_distance)
         placed = [place_mesh(m, box) for m, box in zip(meshes, boxes)]
         distances = np.array([mean_point_distance(m.vertices, c) for m, c in zip(placed, clouds)], dtype=np.float32)
+    with timer.stage("mesh simplification"):  # after the distances: the scores are those of the full meshes
+        if inference.mesh_max_error > 0:
+            placed = [simplified(m, inference.mesh_max_error) for m in placed]
+    with timer.stage("placement and scores"):
         det = dataclasses.replace(det, boxes=boxes[inverse].astype(np.float32), meshes=[placed[i] for i in inverse],
                                   mesh_distances=distances[inverse])
         if inference.mesh_score_distance > 0:

@@ -78,7 +78,7 @@ def test_configs_of_the_earlier_layout_load_with_their_test_time_keys_moved(tmp_
     format 1); they load into `inference`, and the removed feature_dropout loads only when off."""
     old = config_to_dict(RfDNetConfig())
     inference = old.pop("inference")
-    del inference["refine_boxes"], inference["mesh_voxel_size"]  # new with InferenceConfig, and after it
+    del inference["refine_boxes"], inference["mesh_voxel_size"], inference["mesh_max_error"]  # newer keys
     old["shape"] |= inference | {"mesh_threshold": 0.7, "mesh_fit_iterations": 12, "feature_dropout": 0.0}
     config = config_from_dict(RfDNetConfig, old)
     assert config.inference == InferenceConfig(mesh_threshold=0.7, mesh_fit_iterations=12)

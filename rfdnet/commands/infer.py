@@ -14,7 +14,8 @@ from typing import Callable
 
 import numpy as np
 
-from rfdnet.api import DEFAULT_SCORE_THRESHOLD, DetectedObject, load_model, resolve_device
+from rfdnet.api import (DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, DetectedObject, check_mesh_error, load_model,
+                        resolve_device)
 from rfdnet.data.io import read_points
 from rfdnet.fileio import atomic_output_dir, check_output_dir
 from rfdnet.viz.export import write_detections_json, write_scene_glb
@@ -36,18 +37,22 @@ def run_infer(
     force: bool = False,
     precision: str = "auto",
     voxel_size: float | None = None,
+    mesh_error_mm: float = DEFAULT_MESH_ERROR_MM,
 ) -> list[DetectedObject]:
     """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
 
     Everything a user can get wrong (output folder, device, scan file, weights) is checked before
-    the network runs, and raises InputError. -> the objects, by descending score.
+    the network runs, and raises InputError. mesh_error_mm: as Predictor.predict's (0: full meshes).
+    -> the objects, by descending score.
     """
     start = time.perf_counter()
     check_output_dir(out, force)
     resolve_device(device)
+    check_mesh_error(mesh_error_mm)
     points = read_points(input_path, up=up, scale=scale)
     model = load_model(weights, device, precision)
-    objects = model.predict(points, resolution=resolution, score_threshold=score_threshold, voxel_size=voxel_size)
+    objects = model.predict(points, resolution=resolution, score_threshold=score_threshold, voxel_size=voxel_size,
+                            mesh_error_mm=mesh_error_mm)
     title = f"{Path(input_path).name}: {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)
     print(format_objects(objects))

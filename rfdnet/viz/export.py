@@ -87,6 +87,17 @@ def subsample(points: np.ndarray, max_points: int, seed: int = 0) -> np.ndarray:
     return points[np.sort(keep)]
 
 
+def thin(points: np.ndarray, cell: float, max_points: int, seed: int = 0) -> np.ndarray:
+    """The first point of each `cell`-sized voxel of a scan, then at most `max_points` of those
+    (subsample), in their original order: a scanner's dense near parts no longer crowd out the rest.
+
+    points: (N, C), the first three columns in the unit of `cell` -> (M <= min(N, max_points), C).
+    """
+    keys = np.floor(np.asarray(points[:, :3], dtype=np.float64) / cell).astype(np.int64)
+    _, first = np.unique(keys, axis=0, return_index=True)
+    return subsample(points[np.sort(first)], max_points, seed)
+
+
 def height_colors(points: np.ndarray) -> np.ndarray:
     """Grey by height, dark at the floor and light at the top. points: (N, 3) -> (N, 3) uint8."""
     z = points[:, 2]

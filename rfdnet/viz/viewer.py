@@ -1,5 +1,11 @@
 """A self-contained, offline HTML viewer of a reconstructed scene (plotly, its JS embedded).
 
+The page embeds plotly.js's gl3d bundle (rfdnet/resources/plotly/: npm plotly.js-gl3d-dist-min,
+MIT, LICENSE beside it), which has the mesh3d and scatter3d traces the viewer draws: 1.7 MB
+where the full bundle is 4.6 MB. Its version is the plotly.js of the installed plotly
+(tests/viz check it). Arrays go into the page as plotly's base64 typed arrays: float32 vertices
+and points, face indices in 16 bits where a mesh has fewer than 65,536 vertices, point shades in 8.
+
 One file that opens without a network: the scan as grey points shaded by height, each object's mesh
 and box wireframe in its class colour. The legend toggles points, and meshes and boxes per class;
 buttons switch whole layers. A status line at the top says what was drawn, or the script error that
@@ -8,9 +14,11 @@ stopped it (tests read it from headless Chromium).
 
 from __future__ import annotations
 
+import functools
 import html
 import os
 from collections.abc import Sequence
+from importlib import resources
 from typing import Any
 
 import numpy as np
@@ -20,9 +28,11 @@ from rfdnet.classes import CLASS_COLORS
 from rfdnet.fileio import write_text
 from rfdnet.geometry.boxes import BOX_EDGES, box_corners
 from rfdnet.detections import DetectedObject
-from rfdnet.viz.export import subsample
+from rfdnet.viz.export import thin
 
-MAX_VIEWER_POINTS = 60_000  # WebGL scatter stays smooth in a browser; the page stays a few MB
+MAX_VIEWER_POINTS = 40_000  # WebGL scatter stays smooth in a browser; the points take under 1 MB
+VIEWER_POINT_CELL = 0.02  # metres: the scan thinned to a point per 2 cm cell first, so dense parts do not crowd
+PLOTLY_BUNDLE = "plotly-gl3d.min.js"
 _POINT_SCALE = [[0.0, "#6b6b6b"], [1.0, "#d4d4d4"]]  # dark floor, light top: meshes stand out
 
 
@@ -35,16 +45,25 @@ def _label(k: int, obj: DetectedObject) -> str:
     return f"#{k:02d} {obj.class_name} {obj.score:.2f}"
 
 
+@functools.cache
+def plotly_bundle() -> str:
+    """The vendored plotly.js gl3d bundle's source (rfdnet/resources/plotly/)."""
+    return (resources.files("rfdnet") / "resources" / "plotly" / PLOTLY_BUNDLE).read_text(encoding="utf-8")
+
+
 def _points_trace(points: np.ndarray) -> go.Scatter3d:
+    z = points[:, 2]
+    shade = np.round(255 * (z - z.min()) / max(float(np.ptp(z)), 1e-6)).astype(np.uint8) if len(z) else z
     return go.Scatter3d(
-        x=points[:, 0], y=points[:, 1], z=points[:, 2], mode="markers", name="points", legendgroup="points",
-        marker={"size": 1.2, "color": points[:, 2], "colorscale": _POINT_SCALE, "showscale": False},
+        x=points[:, 0], y=points[:, 1], z=z, mode="markers", name="points", legendgroup="points",
+        marker={"size": 1.2, "color": shade, "cmin": 0, "cmax": 255, "colorscale": _POINT_SCALE, "showscale": False},
         opacity=0.35, hoverinfo="skip", legendrank=1,
     )
 
 
 def _mesh_trace(k: int, obj: DetectedObject, first_of_class: bool) -> go.Mesh3d:
-    v, f = obj.mesh.vertices.astype(np.float32), obj.mesh.faces.astype(np.int32)
+    v = obj.mesh.vertices.astype(np.float32)
+    f = obj.mesh.faces.astype(np.uint16 if len(v) <= np.iinfo(np.uint16).max else np.int32)
     return go.Mesh3d(
         x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
         name=f"mesh: {obj.class_name}", legendgroup=f"mesh: {obj.class_name}", showlegend=first_of_class,
@@ -60,7 +79,7 @@ def _box_trace(class_id: int, numbered: list[tuple[int, DetectedObject]]) -> go.
     corners = box_corners(np.stack([obj.box for _, obj in numbered]))  # (K, 8, 3)
     segments = corners[:, BOX_EDGES]  # (K, 12, 2, 3)
     gaps = np.full(segments.shape[:2] + (1, 3), np.nan)
-    xyz = np.concatenate([segments, gaps], axis=2).reshape(-1, 3)
+    xyz = np.concatenate([segments, gaps], axis=2).reshape(-1, 3).astype(np.float32)
     text = np.repeat([_label(k, obj) for k, obj in numbered], 12 * 3)
     name = f"boxes: {numbered[0][1].class_name}"
     return go.Scatter3d(
@@ -144,6 +163,7 @@ _PAGE = """<!DOCTYPE html>
 <h1>{title}</h1>
 <span id="rfdnet-status" data-state="loading" data-summary="{summary}">loading...</span>
 </header>
+<script type="text/javascript">{plotly_js}</script>
 {plot}
 </body>
 </html>
@@ -153,7 +173,7 @@ _PAGE = """<!DOCTYPE html>
 def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure, str]:
     """The plotly figure of write_viewer and its one-line summary. points: (N, 3) scene frame."""
     points = np.asarray(points, dtype=np.float32)[:, :3]
-    shown = subsample(points, MAX_VIEWER_POINTS)
+    shown = thin(points, VIEWER_POINT_CELL, MAX_VIEWER_POINTS)
     placed = [DetectedObject.coerce(o) for o in objects]
     traces, kinds = [_points_trace(shown)], ["points"]
     seen = set()
@@ -188,15 +208,16 @@ def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure
 def write_viewer(path: str | os.PathLike, points: np.ndarray, objects: Sequence[Any], title: str = "rfdnet") -> None:
     """Write the viewer HTML of a scene: the scan, and the objects of a prediction.
 
-    points: (N, 3) scene frame, subsampled to MAX_VIEWER_POINTS; objects: as write_detections_json
-    takes them. One mesh trace per object with a mesh, named "mesh: <class>".
+    points: (N, 3) scene frame, a point per VIEWER_POINT_CELL cell, at most MAX_VIEWER_POINTS;
+    objects: as write_detections_json takes them. One mesh trace per object with a mesh, named "mesh: <class>".
     """
     fig, summary = viewer_figure(points, objects)
     plot = fig.to_html(
         # A fixed div id (plotly draws a random one): the same prediction writes the same page.
-        full_html=False, include_plotlyjs=True, post_script=_STATUS_AFTER_PLOT, div_id="rfdnet-viewer",
+        full_html=False, include_plotlyjs=False, post_script=_STATUS_AFTER_PLOT, div_id="rfdnet-viewer",
         default_width="100%", default_height="calc(100vh - 40px)",
         config={"displaylogo": False, "responsive": True},
     )
-    page = _PAGE.format(title=html.escape(title), status_head=_STATUS_HEAD, summary=html.escape(summary), plot=plot)
+    page = _PAGE.format(title=html.escape(title), status_head=_STATUS_HEAD, summary=html.escape(summary),
+                        plotly_js=plotly_bundle(), plot=plot)
     write_text(path, page)

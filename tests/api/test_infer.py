@@ -89,3 +89,48 @@ def test_infer_bad_input_is_one_line_and_exit_2(tmp_path, scan, capsys, monkeypa
     err = capsys.readouterr().err
     assert err.startswith("rfdnet infer: error:") and message in err and err.count("\n") == 1
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--mesh-error-mm", "-1"], "argument --mesh-error-mm: expected a finite number > 0, got -1.0"),
+    (["--mesh-error-mm", "nan"], "argument --mesh-error-mm: expected a finite number > 0, got nan"),
+    (["--mesh-error-mm", "3", "--full-meshes"], "not allowed with argument"),
+])
+@pytest.mark.parametrize("command", ["infer", "demo"])
+def test_mesh_error_flags_are_checked_in_one_line(tmp_path, capsys, command, flags, message):
+    args = [command, str(tmp_path / "room.ply")] if command == "infer" else [command]
+    with pytest.raises(SystemExit) as exit_info:
+        main([*args, "--out", str(tmp_path / "out"), *flags])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"rfdnet {command}: error:") and message in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_negative_mesh_error_of_the_api_is_an_input_error(scan):
+    from rfdnet.api import load_model
+    from rfdnet.errors import InputError
+
+    with pytest.raises(InputError, match="mesh error must be a finite number of millimetres >= 0"):
+        load_model(scan[1]).predict(np.zeros((500, 3)), mesh_error_mm=-2.0)
+
+
+def test_meshes_are_simplified_unless_full_meshes(tmp_path, scan, one_thread):
+    """--mesh-error-mm writes simplified meshes, watertight and within the bound of the full ones
+    that --full-meshes writes (the same as predict's with mesh_error_mm=0). The tiny network's boxy
+    meshes at 32^3 have chamfered edges a third of a 2.6 cm cell deep: 20 mm lets them simplify."""
+    from rfdnet.api import load_model
+    from rfdnet.mesh.simplify import surface_gap
+
+    ply, weights = scan
+    runs = {}
+    for name, flags in (("simplified", ["--mesh-error-mm", "20"]), ("full", ["--full-meshes"])):
+        assert main(["infer", str(ply), "--out", str(tmp_path / name), "--weights", str(weights),
+                     "--resolution", "32", *flags]) == 0
+        doc = json.loads((tmp_path / name / "detections.json").read_text())
+        runs[name] = [trimesh.load(tmp_path / name / e["mesh"], force="mesh", process=False) for e in doc["objects"]]
+    full = [o.mesh for o in load_model(weights).predict(trimesh.load(ply).vertices, resolution=32, mesh_error_mm=0)]
+    assert [len(m.faces) for m in runs["full"]] == [len(m.faces) for m in full] and full
+    for small, whole in zip(runs["simplified"], runs["full"]):
+        assert small.is_watertight and len(small.faces) < len(whole.faces) / 2
+        assert surface_gap(whole.vertices, whole.faces, small.vertices, small.faces, spacing=0.002) <= 0.02

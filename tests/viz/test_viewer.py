@@ -14,7 +14,7 @@ import trimesh
 
 from rfdnet.classes import CLASS_COLORS
 from rfdnet.viz.export import MAX_GLB_POINTS, write_detections_json, write_scene_glb
-from rfdnet.viz.viewer import MAX_VIEWER_POINTS, viewer_figure, write_viewer
+from rfdnet.viz.viewer import MAX_VIEWER_POINTS, PLOTLY_BUNDLE, plotly_bundle, viewer_figure, write_viewer
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -56,13 +56,41 @@ def test_viewer_is_offline_and_has_one_mesh_trace_per_mesh(tmp_path):
     path = tmp_path / "viewer.html"
     write_viewer(path, _scan(80_000), _objects(), title="room <1>")
     page = path.read_text()
-    assert re.search(r"plotly\.js v\d", page), "plotly.js is embedded"
+    assert plotly_bundle() in page, "the vendored plotly.js bundle is embedded"
+    assert page.count("plotly.js (gl3d - minified) v") == 1, "and no other plotly.js"
+    assert "cdn.plot.ly/plotly" not in page and "cdn.jsdelivr" not in page
     assert not re.search(r"<script[^>]+src=", page), "no external scripts"
     assert not re.search(r"<link[^>]+href=[\"']https?:", page)
     assert "<title>room &lt;1&gt;</title>" in page
     data = _plotted_traces(page)
     assert [t["name"] for t in data if t["type"] == "mesh3d"] == ["mesh: table", "mesh: chair", "mesh: chair"]
     assert 'id="rfdnet-status"' in page
+
+
+def test_vendored_plotly_bundle_matches_the_installed_plotly_and_keeps_its_licence():
+    from plotly.offline import get_plotlyjs_version
+
+    header = plotly_bundle()[:200]
+    assert f"plotly.js (gl3d - minified) v{get_plotlyjs_version()}" in header
+    folder = os.path.join(os.path.dirname(__import__("rfdnet").__file__), "resources", "plotly")
+    assert sorted(os.listdir(folder)) == ["LICENSE", "README.md", PLOTLY_BUNDLE]
+    assert open(os.path.join(folder, "LICENSE")).read().startswith("MIT License")
+    assert "mesh3d" in open(os.path.join(folder, "README.md")).read()
+
+
+def test_viewer_page_is_compact(tmp_path):
+    """A 300K-point scan and four meshes of 20K faces: the page is the bundle and 2.5 MB more, the
+    arrays' bytes in base64 (4 x 10,242 x 3 x 4 vertex bytes, 4 x 20,480 x 3 x 2 index bytes,
+    40,000 x 13 point bytes: 1.5 MB, 2.0 MB encoded) and a little page."""
+    sphere = trimesh.creation.icosphere(subdivisions=5)  # 20,480 faces, 10,242 vertices
+    objects = [{"class_id": 1, "score": 0.9, "box": np.array([k, 0, 0.5, 1, 1, 1, 0.0]),
+                "mesh": sphere.copy().apply_translation([k, 0, 0.5])} for k in range(4)]
+    path = tmp_path / "viewer.html"
+    write_viewer(path, _scan(300_000), objects)
+    extra = path.stat().st_size - len(plotly_bundle().encode())
+    assert extra < 2_500_000, extra
+    mesh = next(t for t in _plotted_traces(path.read_text()) if t["type"] == "mesh3d")
+    assert mesh["i"]["dtype"] == "u2" and mesh["x"]["dtype"] == "f4"
 
 
 def test_viewer_figure_traces_and_layer_buttons():
