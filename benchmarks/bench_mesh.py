@@ -109,7 +109,7 @@ def simplification_section(weights: str, rooms: int, command: str) -> list[str]:
         SIMPLIFY_HEADING,
         "",
         f"`{command}`: {count} meshes, the objects above detection score {DEFAULT_SCORE_THRESHOLD} of {rooms} synthetic "
-        f"rooms (the demo room, seed {DEMO_SEED}, and seeds {', '.join(map(str, ROOM_SEEDS[1:rooms]))}) at 128³, "
+        f"rooms (the demo room, seed {DEMO_SEED}, and room seeds {', '.join(map(str, ROOM_SEEDS[1:rooms]))}) at 128³, "
         "each simplified to within each error bound (`--mesh-error-mm`, rfdnet.mesh.simplify). Measured error: the "
         "Hausdorff distance of the two surfaces measured afresh (their vertices and random surface points, "
         "other samples than the check in simplify); watertight: the simplified mesh is where the full one was. "
@@ -157,7 +157,7 @@ def main() -> None:
         if args.data is None:
             raise InputError("the MISE part needs --data (or --only simplify)")
         mise_lines = mise_section(args)
-    write_text(args.report, mise_lines.rstrip("\n") + "\n\n" + SIMPLIFY_HEADING + "\n" + simplify_text.lstrip("\n"))
+    write_text(args.report, mise_lines.rstrip("\n") + "\n\n" + SIMPLIFY_HEADING + "\n\n" + simplify_text.lstrip("\n"))
     print(f"wrote {args.report}")
 
 

@@ -30,8 +30,8 @@ __all__ = ["DEFAULT_MESH_ERROR_MM", "DEFAULT_SCORE_THRESHOLD", "DetectedObject",
 # likely real and of their class than not; lower it for recall (the evaluation ranks everything,
 # threshold 0).
 DEFAULT_SCORE_THRESHOLD = 0.5
-# Meshes simplified to within 5 mm of marching cubes' (rfdnet.mesh.simplify): 5-10x fewer faces, occupancy
-# IoU at 32^3 against the full mesh 0.99 or more on average (docs/results/mesh.md).
+# Meshes simplified to within 5 mm of marching cubes' (rfdnet.mesh.simplify): 1.4x fewer faces on average, up
+# to 7x, occupancy IoU at 32^3 against the full mesh 0.993 on average (docs/results/mesh.md).
 DEFAULT_MESH_ERROR_MM = 5.0
 
 

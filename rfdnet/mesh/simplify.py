@@ -136,14 +136,17 @@ def simplify(vertices: np.ndarray, faces: np.ndarray, max_error: float,
     if len(mesh.faces) < MIN_PART_FACES:
         return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
     parts = mesh.split(only_watertight=False) if mesh.body_count > 1 else [mesh]
-    out_vertices, out_faces, offset = [], [], 0
+    out_vertices, out_faces, offset, changed = [], [], 0, False
     for part in parts:
         v, f = part.vertices, part.faces
         if len(f) >= MIN_PART_FACES:
             v, f = simplify_part(v, f, max_error, reductions)
+            changed |= len(f) < len(part.faces)
         out_vertices.append(np.asarray(v, np.float64))
         out_faces.append(np.asarray(f, np.int64) + offset)
         offset += len(v)
+    if not changed:  # the input itself, not its parts in another order
+        return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
     return np.concatenate(out_vertices), np.concatenate(out_faces)
 
 

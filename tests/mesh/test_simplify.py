@@ -70,7 +70,7 @@ def test_an_open_result_falls_back_to_the_input(monkeypatch):
         return v, f[1:]
 
     monkeypatch.setattr(simplify_module.fast_simplification, "simplify", with_hole)
-    mesh = _solid(resolution=32)
+    mesh = _solid(resolution=32, speck=True)  # two parts, which come back in their order
     vertices, faces = simplify(mesh.vertices, mesh.faces, 0.005)
     assert np.array_equal(faces, mesh.faces) and np.array_equal(vertices, mesh.vertices)
 
