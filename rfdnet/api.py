@@ -30,8 +30,10 @@ __all__ = ["DEFAULT_MESH_ERROR_MM", "DEFAULT_SCORE_THRESHOLD", "DetectedObject",
 # likely real and of their class than not; lower it for recall (the evaluation ranks everything,
 # threshold 0).
 DEFAULT_SCORE_THRESHOLD = 0.5
-# Meshes simplified to within 5 mm of marching cubes' (rfdnet.mesh.simplify): 1.4x fewer faces on average, up
-# to 7x, occupancy IoU at 32^3 against the full mesh 0.993 on average (docs/results/mesh.md).
+# The files `rfdnet infer` and `rfdnet demo` write hold meshes simplified to within 5 mm of marching
+# cubes' (rfdnet.mesh.simplify): 1.4x fewer faces on average, up to 7x, occupancy IoU at 32^3 against
+# the full mesh 0.993 on average (docs/results/mesh.md). `predict` returns the full meshes unless asked:
+# simplifying costs seconds per mesh.
 DEFAULT_MESH_ERROR_MM = 5.0
 
 
@@ -86,7 +88,7 @@ class Predictor:
 
     def predict(self, points: np.ndarray, resolution: int | None = None,
                 score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None,
-                voxel_size: float | None = None, mesh_error_mm: float = DEFAULT_MESH_ERROR_MM) -> list[DetectedObject]:
+                voxel_size: float | None = None, mesh_error_mm: float = 0.0) -> list[DetectedObject]:
         """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
@@ -96,7 +98,7 @@ class Predictor:
         detail in metres, the largest cell along each object's longest side; a small object then gets
         a coarser grid than `resolution`, which stays the finest (default the weights' setting, off
         for the shipped ones). mesh_error_mm: each mesh simplified to within this many millimetres of
-        marching cubes' full mesh, watertight (rfdnet.mesh.simplify); 0: the full meshes.
+        marching cubes' full mesh, watertight (rfdnet.mesh.simplify); 0 (default): the full meshes.
         """
         if not 0.0 <= score_threshold <= 1.0:
             raise InputError(f"score threshold must be in [0, 1], got {score_threshold}")
