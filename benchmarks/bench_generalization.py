@@ -160,8 +160,9 @@ def report(models: dict[str, str], sets: list[TestSet], cells: dict, command: st
     lines = [
         "# Generalization: furniture, sensors and layouts the training never saw", "",
         f"`{command}`", "",
-        f"{cpu_description()}, torch {torch.__version__}, Python {platform.python_version()}; {seconds:.0f} s "
-        "(cached cells cost nothing). Every cell: `rfdnet evaluate`'s protocol on the set's rooms at 64³, fp32, "
+        f"{cpu_description()}, torch {torch.__version__}, Python {platform.python_version()}; scoring took "
+        f"{sum(c['seconds'] for c in cells.values()):.0f} s over the cells, each when it was computed (this run: "
+        f"{seconds:.0f} s, cached cells cost nothing). Every cell: `rfdnet evaluate`'s protocol on the set's rooms at 64³, fp32, "
         "**VOC07 11-point AP**: detection mAP@0.5 / completion mAP@0.5 / reconstruction IoU@32. "
         f"Rooms of 80K points from seeds {TEST_SEEDS}+ (one seed per set), which no training or tuning used; "
         f"seeds {FINAL_SEEDS}+ are kept aside for one last reading. The library (--lib) is the shipped weights' "
@@ -174,7 +175,9 @@ def report(models: dict[str, str], sets: list[TestSet], cells: dict, command: st
     for test in sets:
         counts = cells[first, test.name]["counts"]
         lines.append(f"| {test.name} | {counts['scenes']} | {counts['gt_objects']} | {test.description} |")
-    lines += ["", "## The matrix", "",
+    lines += ["", f"A set is {', '.join(sorted({str(cells[first, t.name]['counts']['scenes']) for t in sets}))} rooms; "
+              "the spread of a cell between draws of rooms was not measured, so read a Δ of a few hundredths "
+              "as possibly noise.", "", "## The matrix", "",
               "Rows: the training data of a model (its weights). *Unseen* marks what the set holds that the "
               "training did not; Δ is against the row's in-distribution cell (**home**).", "",
               "| training \\ test | " + " | ".join(t.name for t in sets) + " |",

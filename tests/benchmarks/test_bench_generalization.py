@@ -47,7 +47,7 @@ def test_every_set_has_its_own_seed_and_a_known_layout(bench):
 
 def test_the_goal_table_marks_cells_beyond_a_tenth(bench):
     def cell(det, comp):
-        return {"det": det, "comp": comp, "iou32": 0.5, "counts": {"scenes": 2, "gt_objects": 9}}
+        return {"det": det, "comp": comp, "iou32": 0.5, "seconds": 1.0, "counts": {"scenes": 2, "gt_objects": 9}}
 
     sets = [t for t in bench.TEST_SETS if t.name in ("mixed", "tripod", "scatter")]
     cells = {("shipped", "mixed"): cell(0.80, 0.50), ("shipped", "tripod"): cell(0.65, 0.45),
