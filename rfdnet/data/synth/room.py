@@ -52,14 +52,13 @@ class RoomConfig:
     layout: str = "walls"
 
 
-LAYOUT_RULES = ("walls", "scatter")
-
 # The rooms of each rule: "scatter" packs small rooms full of objects in the open and at odd angles.
 LAYOUTS: dict[str, RoomConfig] = {
     "walls": RoomConfig(),
     "scatter": RoomConfig(layout="scatter", side=(2.5, 5.0), l_shape_prob=0.2, area_per_object=1.0,
                           distractors=(2, 6), clearance=0.02, door_keepout=0.5, tries=60),
 }
+LAYOUT_RULES = tuple(LAYOUTS)
 
 
 @dataclass
