@@ -42,6 +42,7 @@ from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, InputError, run_script
+from rfdnet.model.precision import cpu_description
 from rfdnet.fileio import write_text
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.geometry.transforms import QUERY_BOUND, canonical_mesh
@@ -114,7 +115,7 @@ def simplification_section(weights: str, rooms: int, command: str) -> list[str]:
         "Hausdorff distance of the two surfaces measured afresh (their vertices and random surface points, "
         "other samples than the check in simplify); watertight: the simplified mesh is where the full one was. "
         "IoU@32: occupancy IoU at 32³ of the simplified solid against the full one in the object's canonical frame "
-        "(`voxel_iou`, as reconstruction IoU is measured). Seconds per mesh on this machine.",
+        f"(`voxel_iou`, as reconstruction IoU is measured). Seconds per mesh on {cpu_description()}.",
         "",
         "| bound | faces per mesh (full → simplified) | fewer faces | measured error mean / max | watertight "
         "| IoU@32 mean | IoU@32 min | s / mesh |",
