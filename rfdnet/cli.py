@@ -33,6 +33,13 @@ def _non_negative_int(text: str) -> int:
     return _bounded_int(text, 0, "a non-negative integer")
 
 
+def _shape_samples(text: str) -> int:
+    value = _non_negative_int(text)
+    if value == 1:
+        raise argparse.ArgumentTypeError("needs 0 (off) or at least 2 samples, got 1")
+    return value
+
+
 def _add_mesh_args(p: argparse.ArgumentParser) -> None:
     """The mesh size options of the commands that write meshes (infer, demo)."""
     group = p.add_mutually_exclusive_group()
@@ -209,7 +216,14 @@ def _cmd_infer(args: argparse.Namespace) -> None:
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
               force=args.force, precision=args.precision, voxel_size=args.voxel_size,
-              mesh_error_mm=_mesh_error_mm(args))
+              mesh_error_mm=_mesh_error_mm(args), shape_samples=args.shape_samples)
+
+
+def _cmd_serve(args: argparse.Namespace) -> None:
+    from rfdnet.commands.serve import run_serve
+
+    run_serve(args.host, args.port, weights=args.weights, device=args.device, precision=args.precision,
+              max_upload_mb=args.max_upload_mb)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
@@ -365,8 +379,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mesh detail: the largest grid cell along each object's longest side, e.g. 0.01; small "
                         "objects get coarser grids, --resolution stays the finest (default: every object the full grid)")
     _add_mesh_args(p)
+    p.add_argument("--shape-samples", type=_shape_samples, default=0, metavar="K",
+                   help="decode K more shapes per object from the latent prior; detections.json then gives each "
+                        "object a shape_uncertainty (1 - their mean pairwise IoU) and the viewer shows them "
+                        "(default 0: off)")
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_infer)
+
+    p = sub.add_parser("serve", help="a web page on this machine: upload a scan, see its objects' boxes and meshes")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only; 0.0.0.0 opens it to the network)")
+    p.add_argument("--port", type=_positive_int, default=8000, help="default 8000")
+    p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
+    p.add_argument("--precision", choices=PRECISIONS, default="auto",
+                   help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
+    p.add_argument("--max-upload-mb", type=_positive_float, default=200.0, metavar="MB",
+                   help="largest scan accepted (default 200)")
+    p.set_defaults(func=_cmd_serve)
 
     p = sub.add_parser("evaluate", help="detection, completion and reconstruction metrics of weights on a split")
     p.add_argument("--data", required=True, help="dataset root")

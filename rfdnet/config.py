@@ -150,6 +150,10 @@ class InferenceConfig:
     # cubes mesh, both ways, keeping it watertight (rfdnet.mesh.simplify), after the scores; 0: the
     # full marching cubes meshes. Weights store 0; `predict` and the commands set it (mesh_error_mm).
     mesh_max_error: float = 0.0
+    # Not in the paper: > 0 decodes this many shapes per object from latent codes z ~ N(0, I) beside
+    # the z = 0 mesh, and gives each object their disagreement as its shape uncertainty
+    # (rfdnet.mesh.hypotheses); 0: z = 0 only. Weights store 0; `predict` sets it (shape_samples).
+    shape_samples: int = 0
 
     def __post_init__(self) -> None:
         levels = (self.mesh_threshold, *self.mesh_class_thresholds)
@@ -173,6 +177,8 @@ class InferenceConfig:
         if not 0.0 <= self.mesh_max_error < float("inf"):
             raise InputError(f"inference: mesh_max_error must be a finite number of metres >= 0 (0: full meshes), "
                              f"got {self.mesh_max_error}")
+        if self.shape_samples < 0 or self.shape_samples == 1:
+            raise InputError(f"inference: shape_samples must be 0 (off) or at least 2, got {self.shape_samples}")
 
     def class_thresholds(self) -> tuple[float, ...]:
         """The mesh iso-level of each class -> (NC,) floats."""

@@ -25,6 +25,9 @@ class DetectedObject:
     the same, times the mesh's agreement with the object's points when the weights re-score
     (InferenceConfig.mesh_score_distance), and objects rank by it. box is the box that places the
     mesh: refined, fitted to the points and ended on the floor as the weights' InferenceConfig says.
+    With shape samples (predict's shape_samples=K): shape_uncertainty in [0, 1], 1 - the mean
+    pairwise IoU of K shapes decoded from the latent prior (rfdnet.mesh.hypotheses), and hypotheses,
+    the meshes of those with a surface, placed like `mesh`; else None and [].
     """
 
     class_name: str
@@ -33,6 +36,8 @@ class DetectedObject:
     box: np.ndarray
     mesh: trimesh.Trimesh | None
     detection_score: float
+    shape_uncertainty: float | None = None
+    hypotheses: list[trimesh.Trimesh] = field(default_factory=list)
 
     @classmethod
     def coerce(cls, obj: Any) -> "DetectedObject":
@@ -47,8 +52,11 @@ class DetectedObject:
         class_id = check_class_id(get("class_id"))
         score = float(get("score"))
         detection_score = get("detection_score")
+        uncertainty = get("shape_uncertainty")
         return cls(CLASS_NAMES[class_id], class_id, score, box, as_mesh(get("mesh")),
-                   score if detection_score is None else float(detection_score))
+                   score if detection_score is None else float(detection_score),
+                   None if uncertainty is None else float(uncertainty),
+                   [m for m in map(as_mesh, get("hypotheses") or []) if m is not None])
 
 
 def check_class_id(value: Any) -> int:
@@ -77,7 +85,8 @@ class Detections:
     (per-class rows of one proposal share it, and its mesh). After meshing, meshes: M canonical
     meshes placed in the scene (an empty Trimesh where the field has no surface) and
     mesh_distances (M,) float32 metres, the mean distance from the object's points to its mesh
-    (rfdnet.mesh.agreement); None before.
+    (rfdnet.mesh.agreement); None before. With shape samples: shape_uncertainty (M,) float32 and
+    hypotheses, per row its K placed sample meshes (DetectedObject); else None.
     """
 
     boxes: np.ndarray
@@ -87,6 +96,8 @@ class Detections:
     proposals: np.ndarray
     meshes: list[trimesh.Trimesh] | None = None
     mesh_distances: np.ndarray | None = field(default=None)
+    shape_uncertainty: np.ndarray | None = None
+    hypotheses: list[list[trimesh.Trimesh]] | None = None
 
     def __len__(self) -> int:
         return len(self.boxes)
@@ -98,6 +109,8 @@ class Detections:
             self.boxes[index], self.classes[index], self.scores[index], self.detection_scores[index],
             self.proposals[index], None if self.meshes is None else [self.meshes[i] for i in index],
             None if self.mesh_distances is None else self.mesh_distances[index],
+            None if self.shape_uncertainty is None else self.shape_uncertainty[index],
+            None if self.hypotheses is None else [self.hypotheses[i] for i in index],
         )
 
     def sorted_by_score(self) -> "Detections":
@@ -111,10 +124,13 @@ class Detections:
     def objects(self) -> list[DetectedObject]:
         """The rows as DetectedObjects, in order; an empty mesh (or none yet) is None."""
         meshes = self.meshes if self.meshes is not None else [None] * len(self)
+        uncertainty = [None] * len(self) if self.shape_uncertainty is None else self.shape_uncertainty.tolist()
+        hypotheses = [[]] * len(self) if self.hypotheses is None else self.hypotheses
         return [
             DetectedObject(CLASS_NAMES[int(c)], int(c), float(s), np.asarray(b, dtype=np.float64),
-                           None if m is None or m.is_empty else m, float(d))
-            for b, c, s, m, d in zip(self.boxes, self.classes, self.scores, meshes, self.detection_scores)
+                           None if m is None or m.is_empty else m, float(d), u, [h for h in hs if not h.is_empty])
+            for b, c, s, m, d, u, hs in zip(self.boxes, self.classes, self.scores, meshes, self.detection_scores,
+                                            uncertainty, hypotheses)
         ]
 
     @classmethod

@@ -4,7 +4,8 @@ reconstruct runs, for each scene of a batch:
   3D NMS (detect) -> [box refiner] -> shape codes, z = 0 (shape_codes) -> MISE + marching cubes at
   each class's iso-level -> [mesh fit] -> [floor snap] -> placement by the boxes -> mean distance
   of the object's points to its mesh -> [re-scoring by that agreement, rows sorted again] ->
-  [mesh simplification to a bounded error].
+  [mesh simplification to a bounded error] -> [shape hypotheses from z ~ N(0, I) and the shape
+  uncertainty they give].
 The steps in brackets are not in the paper; each is a field of InferenceConfig (stored in the
 weights), and its off value gives the paper's method. The API, `rfdnet infer`, `rfdnet evaluate`,
 `rfdnet demo` and validation during training all run these functions.
@@ -28,7 +29,8 @@ from rfdnet.geometry.nms import nms_3d, per_class_proposals_with_sources
 from rfdnet.geometry.transforms import QUERY_BOUND, place_mesh
 from rfdnet.mesh.agreement import agreement, mean_point_distance
 from rfdnet.mesh.fit import fit_box
-from rfdnet.mesh.mise import extract_meshes
+from rfdnet.mesh.hypotheses import hypothesis_grids
+from rfdnet.mesh.mise import extract_meshes, grid_to_mesh
 from rfdnet.mesh.simplify import simplify
 from rfdnet.model.box_refiner import apply_refinement
 from rfdnet.model.detector import decode_boxes
@@ -85,6 +87,27 @@ def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = 
             proposals=np.asarray(sources, dtype=np.int64)[chosen],
         ))
     return results
+
+
+@torch.no_grad()
+def shape_hypotheses(network: RfDNet, code: Tensor, levels: Tensor, num_samples: int,
+                     decoder_dtype: torch.dtype = torch.float32, seed: int = 0
+                     ) -> tuple[np.ndarray, list[list[trimesh.Trimesh]]]:
+    """K shapes per object decoded from latent codes z ~ N(0, I), and the objects' shape uncertainty
+    (rfdnet.mesh.hypotheses: 1 - mean pairwise IoU on a 16^3 grid).
+
+    code: (P, D_s) shape codes; levels: (P,) iso-level logits -> (uncertainty (P,) float32, per object
+    K canonical meshes, marching cubes at 16^3, drawn translucent over the mesh). seed: the samples
+    of z, fixed so that a scan gets the same hypotheses every time.
+    """
+    p, k = code.shape[0], num_samples
+    generator = torch.Generator().manual_seed(seed)
+    z = torch.randn(p * k, network.decoder.latent_dim, generator=generator).to(code)
+    field = network.decoder_field(code.repeat_interleave(k, dim=0), decoder_dtype, z=z)
+    sample_levels = levels.repeat_interleave(k)
+    grids, uncertainty = hypothesis_grids(lambda q, o: field(q, o) - sample_levels[o], p, k)
+    meshes = [[grid_to_mesh(grid) for grid in samples] for samples in grids.numpy()]
+    return uncertainty.numpy().astype(np.float32), meshes
 
 
 def shape_codes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], scene: int, proposals: np.ndarray,
@@ -230,9 +253,17 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
     with timer.stage("mesh simplification"):  # after the distances: the scores are those of the full meshes
         if inference.mesh_max_error > 0:
             placed = [simplified(m, inference.mesh_max_error) for m in placed]
+    uncertainty, hypotheses = None, None
+    if inference.shape_samples > 0:
+        with timer.stage("shape hypotheses"):
+            uncertainty, canonical = shape_hypotheses(network, encoded["code"][0], levels, inference.shape_samples,
+                                                      decoder_dtype)
+            hypotheses = [[place_mesh(m, box) for m in meshes] for meshes, box in zip(canonical, boxes)]
     with timer.stage("placement and scores"):
         det = dataclasses.replace(det, boxes=boxes[inverse].astype(np.float32), meshes=[placed[i] for i in inverse],
-                                  mesh_distances=distances[inverse])
+                                  mesh_distances=distances[inverse],
+                                  shape_uncertainty=None if uncertainty is None else uncertainty[inverse],
+                                  hypotheses=None if hypotheses is None else [hypotheses[i] for i in inverse])
         if inference.mesh_score_distance > 0:
             weights = agreement(det.mesh_distances, inference.mesh_score_distance)
             det = dataclasses.replace(det, scores=(det.scores * weights).astype(np.float32)).sorted_by_score()

@@ -18,7 +18,7 @@ LAYERS = (
     ("rfdnet.eval",),
     ("rfdnet.train",),
     ("rfdnet.viz",),
-    ("rfdnet.api", "rfdnet.commands"),
+    ("rfdnet.api", "rfdnet.commands", "rfdnet.serve"),
     ("rfdnet.cli",),
 )
 

@@ -38,11 +38,13 @@ def run_infer(
     precision: str = "auto",
     voxel_size: float | None = None,
     mesh_error_mm: float = DEFAULT_MESH_ERROR_MM,
+    shape_samples: int = 0,
 ) -> list[DetectedObject]:
     """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
 
     Everything a user can get wrong (output folder, device, scan file, weights) is checked before
-    the network runs, and raises InputError. mesh_error_mm: as Predictor.predict's (0: full meshes).
+    the network runs, and raises InputError. mesh_error_mm: as Predictor.predict's (0: full meshes);
+    shape_samples: as Predictor.predict's (0: off), each object's `shape_uncertainty` in detections.json.
     -> the objects, by descending score.
     """
     start = time.perf_counter()
@@ -52,7 +54,7 @@ def run_infer(
     points = read_points(input_path, up=up, scale=scale)
     model = load_model(weights, device, precision)
     objects = model.predict(points, resolution=resolution, score_threshold=score_threshold, voxel_size=voxel_size,
-                            mesh_error_mm=mesh_error_mm)
+                            mesh_error_mm=mesh_error_mm, shape_samples=shape_samples)
     title = f"{Path(input_path).name}: {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)
     print(format_objects(objects))
@@ -79,12 +81,16 @@ def write_outputs(out: str | os.PathLike, force: bool, input_name: str, points: 
 
 
 def format_objects(objects: list[DetectedObject]) -> str:
-    """The terminal table of a prediction: one row per object, its score and its detection score."""
-    lines = [f"{'#':>3}  {'class':<10} {'score':>5} {'det.':>5}  {'centre (m)':<22} {'size (m)':<20} heading  mesh"]
+    """The terminal table of a prediction: one row per object, its score and its detection score
+    (and its shape uncertainty, when sampled)."""
+    uncertain = any(obj.shape_uncertainty is not None for obj in objects)
+    lines = [f"{'#':>3}  {'class':<10} {'score':>5} {'det.':>5}  {'centre (m)':<22} {'size (m)':<20} heading  "
+             + ("unc.   " if uncertain else "") + "mesh"]
     for k, obj in enumerate(objects):
         centre = ", ".join(f"{v:5.2f}" for v in obj.box[:3])
         size = ", ".join(f"{v:4.2f}" for v in obj.box[3:6])
         faces = f"{len(obj.mesh.faces)} faces" if obj.mesh is not None else "none"
+        spread = "" if not uncertain else ("  -    " if obj.shape_uncertainty is None else f"{obj.shape_uncertainty:5.2f}  ")
         lines.append(f"{k:>3}  {obj.class_name:<10} {obj.score:5.2f} {obj.detection_score:5.2f}  {centre:<22} {size:<20} "
-                     f"{obj.box[6]:+.2f}    {faces}")
+                     f"{obj.box[6]:+.2f}    {spread}{faces}")
     return "\n".join(lines)

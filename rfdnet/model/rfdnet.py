@@ -165,10 +165,11 @@ class RfDNet(nn.Module):
                        refinement_heading_valid=heading_valid)
         return out
 
-    def decoder_field(self, code: Tensor, decoder_dtype: torch.dtype = torch.float32
+    def decoder_field(self, code: Tensor, decoder_dtype: torch.dtype = torch.float32, z: Tensor | None = None
                       ) -> Callable[[Tensor, Tensor], Tensor]:
-        """code: (P, D_s) -> fn(points (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU, z = 0."""
-        folded = self.decoder.fold(code, dtype=decoder_dtype)
+        """code: (P, D_s), z: (P, L) latent codes or None for z = 0 (the paper's test time) ->
+        fn(points (Q, 3) canonical, object (Q,)) -> (Q,) logits on the CPU."""
+        folded = self.decoder.fold(code, z, dtype=decoder_dtype)
 
         def field(p: Tensor, o: Tensor) -> Tensor:
             return self.decoder.query(p.to(code.device), o.to(code.device), folded).cpu()

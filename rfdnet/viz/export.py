@@ -49,7 +49,8 @@ def write_detections_json(path: str | os.PathLike, input_name: str, objects: Seq
 
     Layout (contract): {"version": 1, "input": input_name, "objects": [{"class": "chair",
     "class_id": 1, "score": 0.93, "box": {"center": [x, y, z], "size": [dx, dy, dz], "heading": h},
-    "mesh": "meshes/00_chair.ply" or null}]}, in the order of `objects`. Meshes are binary PLY in
+    "mesh": "meshes/00_chair.ply" or null}]}, in the order of `objects`; with shape samples each
+    object also has "shape_uncertainty" (contract), a number in [0, 1]. Meshes are binary PLY in
     the scene frame, vertices coloured by class.
     """
     path = Path(path)
@@ -71,6 +72,8 @@ def write_detections_json(path: str | os.PathLike, input_name: str, objects: Seq
             },
             "mesh": mesh_name,
         })
+        if obj.shape_uncertainty is not None:
+            entries[-1]["shape_uncertainty"] = round(obj.shape_uncertainty, 4)
     document = {"version": DETECTIONS_VERSION, "input": str(input_name), "objects": entries}
     write_text(path, json.dumps(document, indent=2) + "\n")
     return document

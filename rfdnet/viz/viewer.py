@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 import plotly.graph_objects as go
+import trimesh
 
 from rfdnet.classes import CLASS_COLORS
 from rfdnet.fileio import write_text
@@ -42,7 +43,8 @@ def _rgb(class_id: int) -> str:
 
 
 def _label(k: int, obj: DetectedObject) -> str:
-    return f"#{k:02d} {obj.class_name} {obj.score:.2f}"
+    size = " x ".join(f"{v:.2f}" for v in obj.box[3:6])
+    return f"#{k:02d} {obj.class_name} {obj.score:.2f}<br>{size} m"
 
 
 @functools.cache
@@ -68,14 +70,28 @@ def _mesh_trace(k: int, obj: DetectedObject, first_of_class: bool) -> go.Mesh3d:
         x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
         name=f"mesh: {obj.class_name}", legendgroup=f"mesh: {obj.class_name}", showlegend=first_of_class,
         color=_rgb(obj.class_id), flatshading=False, hovertext=_label(k, obj), hoverinfo="text",
-        legendrank=100 + obj.class_id,
+        legendrank=100 + obj.class_id, meta=[k],
         lighting={"ambient": 0.45, "diffuse": 0.8, "specular": 0.1, "roughness": 0.8},
         lightposition={"x": 1000, "y": 500, "z": 3000},
     )
 
 
-def _box_trace(class_id: int, numbered: list[tuple[int, DetectedObject]]) -> go.Scatter3d:
-    """All boxes of one class as one line trace, segments split by NaN gaps."""
+def _hypotheses_trace(k: int, obj: DetectedObject, first: bool) -> go.Mesh3d:
+    """An object's shape hypotheses (DetectedObject.hypotheses) as one translucent mesh trace."""
+    merged = trimesh.util.concatenate(obj.hypotheses)
+    v = merged.vertices.astype(np.float32)
+    f = merged.faces.astype(np.int32)
+    return go.Mesh3d(
+        x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+        name="shape hypotheses", legendgroup="shape hypotheses", showlegend=first, color=_rgb(obj.class_id),
+        opacity=0.15, hovertext=f"{_label(k, obj)}<br>shape uncertainty {obj.shape_uncertainty:.2f} "
+                                f"({len(obj.hypotheses)} samples)", hoverinfo="text", legendrank=300, meta=[k],
+    )
+
+
+def _box_trace(class_id: int, numbered: list[tuple[int, DetectedObject]], show_legend: bool = True) -> go.Scatter3d:
+    """The boxes of objects of one class as one line trace, segments split by NaN gaps; meta: their
+    indices."""
     corners = box_corners(np.stack([obj.box for _, obj in numbered]))  # (K, 8, 3)
     segments = corners[:, BOX_EDGES]  # (K, 12, 2, 3)
     gaps = np.full(segments.shape[:2] + (1, 3), np.nan)
@@ -83,18 +99,19 @@ def _box_trace(class_id: int, numbered: list[tuple[int, DetectedObject]]) -> go.
     text = np.repeat([_label(k, obj) for k, obj in numbered], 12 * 3)
     name = f"boxes: {numbered[0][1].class_name}"
     return go.Scatter3d(
-        x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], mode="lines", name=name, legendgroup=name,
+        x=xyz[:, 0], y=xyz[:, 1], z=xyz[:, 2], mode="lines", name=name, legendgroup=name, showlegend=show_legend,
         line={"color": _rgb(class_id), "width": 4}, hovertext=text, hoverinfo="text", legendrank=200 + class_id,
+        meta=[k for k, _ in numbered],
     )
 
 
 def _layer_buttons(kinds: list[str]) -> list[dict]:
-    """Buttons that show whole layers; kinds[i] is trace i's layer: points, mesh or boxes."""
+    """Buttons that show whole layers; kinds[i] is trace i's layer: points, mesh, hypotheses or boxes."""
     shown = {
-        "everything": {"points", "mesh", "boxes"},
+        "everything": {"points", "mesh", "hypotheses", "boxes"},
         "meshes": {"points", "mesh"},
         "boxes": {"points", "boxes"},
-        "objects only": {"mesh", "boxes"},
+        "objects only": {"mesh", "hypotheses", "boxes"},
         "points only": {"points"},
     }
     return [
@@ -170,8 +187,14 @@ _PAGE = """<!DOCTYPE html>
 """
 
 
-def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure, str]:
-    """The plotly figure of write_viewer and its one-line summary. points: (N, 3) scene frame."""
+def viewer_figure(points: np.ndarray, objects: Sequence[Any], boxes_per_object: bool = False
+                  ) -> tuple[go.Figure, str]:
+    """The plotly figure of write_viewer and its one-line summary. points: (N, 3) scene frame.
+
+    Each mesh, hypotheses and box trace has `meta`, the indices of its objects in `objects`; objects
+    with shape hypotheses get one translucent trace of them ("shape hypotheses"). boxes_per_object:
+    a box trace per object (the web page hides objects one by one), else one per class.
+    """
     points = np.asarray(points, dtype=np.float32)[:, :3]
     shown = thin(points, VIEWER_POINT_CELL, MAX_VIEWER_POINTS)
     placed = [DetectedObject.coerce(o) for o in objects]
@@ -182,9 +205,16 @@ def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure
             traces.append(_mesh_trace(k, obj, obj.class_id not in seen))
             kinds.append("mesh")
             seen.add(obj.class_id)
+    for k, obj in enumerate(placed):
+        if obj.hypotheses:
+            traces.append(_hypotheses_trace(k, obj, "hypotheses" not in kinds))
+            kinds.append("hypotheses")
     for class_id in sorted({obj.class_id for obj in placed}):
-        traces.append(_box_trace(class_id, [(k, o) for k, o in enumerate(placed) if o.class_id == class_id]))
-        kinds.append("boxes")
+        numbered = [(k, o) for k, o in enumerate(placed) if o.class_id == class_id]
+        groups = [[item] for item in numbered] if boxes_per_object else [numbered]
+        for first, group in enumerate(groups):
+            traces.append(_box_trace(class_id, group, show_legend=first == 0))
+            kinds.append("boxes")
 
     fig = go.Figure(traces)
     fig.update_layout(
@@ -202,6 +232,8 @@ def viewer_figure(points: np.ndarray, objects: Sequence[Any]) -> tuple[go.Figure
     )
     num_meshes = kinds.count("mesh")
     summary = (f"{len(placed)} objects, {num_meshes} meshes; {len(shown):,} of {len(points):,} points shown")
+    if "hypotheses" in kinds:
+        summary += f"; {sum(len(o.hypotheses) for o in placed)} shape hypotheses"
     return fig, summary
 
 

@@ -319,3 +319,43 @@ def test_export_of_checkpoints_from_rfdnet_train(tmp_path, one_thread):
     assert result.epoch == 1
     started = torch.load(tmp_path / "joint" / "last.pt", weights_only=True)
     assert torch.equal(started["mean_sizes"], torch.as_tensor(read_metadata(tmp_path / "comp.safetensors")["mean_sizes"]))
+
+
+def test_shape_samples_give_each_object_its_hypotheses_and_uncertainty(tmp_path, one_thread):
+    from rfdnet import load_model
+
+    scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
+    model = load_model_of(tmp_path, z_weight=1.0)
+    plain = model.predict(scene.points)
+    assert all(o.shape_uncertainty is None and o.hypotheses == [] for o in plain)
+    objects = model.predict(scene.points, shape_samples=4)
+    assert [o.box.tolist() for o in objects] == [o.box.tolist() for o in plain]  # the z = 0 result is kept
+    for obj, base in zip(objects, plain):
+        assert 0.0 < obj.shape_uncertainty <= 1.0
+        assert 1 <= len(obj.hypotheses) <= 4  # a sample without a surface has no mesh
+        np.testing.assert_array_equal(obj.mesh.vertices, base.mesh.vertices)
+        for mesh in obj.hypotheses:  # placed like the mesh: inside its padded box
+            assert np.abs(scene_to_canonical(mesh.vertices, obj.box)).max() <= 0.55 + 1e-3
+    again = model.predict(scene.points, shape_samples=4)
+    assert [o.shape_uncertainty for o in again] == [o.shape_uncertainty for o in objects]  # fixed samples of z
+    for bad in (1, -2):
+        with pytest.raises(InputError, match="shape samples must be 0"):
+            model.predict(scene.points, shape_samples=bad)
+    # A decoder that ignores z decodes one shape K times: no uncertainty.
+    deaf = load_model_of(tmp_path, z_weight=0.0)
+    assert all(o.shape_uncertainty == 0.0 for o in deaf.predict(scene.points, shape_samples=3))
+
+
+def load_model_of(tmp_path, z_weight: float):
+    """The tiny model with an occupancy field that depends on the point and, times z_weight, on z."""
+    from rfdnet import load_model
+
+    model = tiny_model()
+    with torch.no_grad():
+        torch.manual_seed(1)
+        model.decoder.fc_out.weight.normal_(0.0, 0.5)
+        model.decoder.fc_out.bias.fill_(0.5)
+        model.decoder.fc_z.weight.mul_(z_weight)
+    path = tmp_path / f"w-z{z_weight}.safetensors"
+    save_weights(path, model)
+    return load_model(path)

@@ -134,3 +134,21 @@ def test_meshes_are_simplified_unless_full_meshes(tmp_path, scan, one_thread):
     for small, whole in zip(runs["simplified"], runs["full"]):
         assert small.is_watertight and len(small.faces) < len(whole.faces) / 2
         assert surface_gap(whole.vertices, whole.faces, small.vertices, small.faces, spacing=0.002) <= 0.02
+
+
+def test_infer_shape_samples_write_each_objects_uncertainty(tmp_path, scan, capsys, one_thread):
+    ply, weights = scan
+    out = tmp_path / "result"
+    assert main(["infer", str(ply), "--out", str(out), "--weights", str(weights), "--resolution", "32",
+                 "--full-meshes", "--shape-samples", "3"]) == 0
+    doc = json.loads((out / "detections.json").read_text())
+    assert doc["objects"]
+    for entry in doc["objects"]:
+        assert set(entry) == {"class", "class_id", "score", "box", "mesh", "shape_uncertainty"}
+        assert entry["shape_uncertainty"] == 0.0  # the tiny network's field is full whatever z is
+    assert "unc." in capsys.readouterr().out
+    assert '"shape hypotheses"' in (out / "viewer.html").read_text()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["infer", str(ply), "--out", str(tmp_path / "other"), "--shape-samples", "1"])
+    assert exit_info.value.code == 2
+    assert "needs 0 (off) or at least 2 samples" in capsys.readouterr().err
