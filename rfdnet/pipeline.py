@@ -91,18 +91,19 @@ def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = 
 
 @torch.no_grad()
 def shape_hypotheses(network: RfDNet, code: Tensor, levels: Tensor, num_samples: int,
-                     decoder_dtype: torch.dtype = torch.float32, seed: int = 0
+                     decoder_dtype: torch.dtype = torch.float32, seed: int = 0, spread: float = 1.0
                      ) -> tuple[np.ndarray, list[list[trimesh.Trimesh]]]:
     """K shapes per object decoded from latent codes z ~ N(0, I), and the objects' shape uncertainty
     (rfdnet.mesh.hypotheses: 1 - mean pairwise IoU on a 16^3 grid).
 
     code: (P, D_s) shape codes; levels: (P,) iso-level logits -> (uncertainty (P,) float32, per object
     K canonical meshes, marching cubes at 16^3, drawn translucent over the mesh). seed: the samples
-    of z, fixed so that a scan gets the same hypotheses every time.
+    of z, fixed so that a scan gets the same hypotheses every time; spread: z ~ N(0, spread^2 I)
+    (1: the prior the KL term trained towards).
     """
     p, k = code.shape[0], num_samples
     generator = torch.Generator().manual_seed(seed)
-    z = torch.randn(p * k, network.decoder.latent_dim, generator=generator).to(code)
+    z = spread * torch.randn(p * k, network.decoder.latent_dim, generator=generator).to(code)
     field = network.decoder_field(code.repeat_interleave(k, dim=0), decoder_dtype, z=z)
     sample_levels = levels.repeat_interleave(k)
     grids, uncertainty = hypothesis_grids(lambda q, o: field(q, o) - sample_levels[o], p, k)

@@ -16,7 +16,7 @@ import torch
 from rfdnet.mesh.mise import OccupancyFn, dense_grid
 
 # Cells per side of the grid the hypotheses are compared and meshed on: a sample then costs an
-# eighth of a 32^3 mesh's queries (docs/results/uncertainty.md compares it with 32^3).
+# eighth of a 32^3 mesh's queries.
 UNCERTAINTY_RESOLUTION = 16
 
 

@@ -41,6 +41,8 @@ def test_run_script_lets_other_errors_through():
     ("tools/eval_model.py", ["--weights", "w", "--data", "d", "--out-prefix", "x", "--precision", "fp99"]),
     ("benchmarks/bench_mesh.py", ["--data", "d"]),
     ("benchmarks/bench_readers.py", ["--cases", "0"]),
+    ("benchmarks/bench_uncertainty.py", ["--data", "nowhere"]),
+    ("benchmarks/bench_uncertainty.py", ["--data", "d", "--samples", "1"]),
 ])
 def test_a_benchmark_given_a_missing_file_or_a_bad_flag_prints_one_line(script, args, tmp_path):
     result = subprocess.run([sys.executable, str(ROOT / script), *args], capture_output=True, text=True,

@@ -1,0 +1,41 @@
+"""benchmarks/bench_uncertainty.py's statistics: AUROC, KL per dimension, bootstrap intervals."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_uncertainty", ROOT / "benchmarks" / "bench_uncertainty.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_auroc_counts_ordered_pairs_and_ties_half(bench):
+    signal = np.array([0.9, 0.8, 0.1, 0.2])
+    assert bench.auroc(signal, np.array([True, True, False, False])) == 1.0
+    assert bench.auroc(signal, np.array([False, False, True, True])) == 0.0
+    assert bench.auroc(np.ones(4), np.array([True, False, True, False])) == 0.5
+    assert np.isnan(bench.auroc(signal, np.zeros(4, dtype=bool)))
+
+
+def test_kl_per_dimension_is_zero_at_the_prior_and_grows_away_from_it(bench):
+    zero = bench.kl_per_dimension(torch.zeros(3), torch.zeros(3))
+    torch.testing.assert_close(zero, torch.zeros(3))
+    kl = bench.kl_per_dimension(torch.tensor([1.0, 0.0]), torch.tensor([0.0, np.log(0.5)]))
+    torch.testing.assert_close(kl, torch.tensor([0.5, 0.5 * (0.25 - 1) - np.log(0.5)]))
+
+
+def test_bootstrap_interval_holds_the_value(bench):
+    rng = np.random.default_rng(0)
+    error = rng.random(60)
+    signal = error + 0.3 * rng.random(60)
+    value, low, high = bench.with_interval(bench.spearman, signal, error, np.random.default_rng(1))
+    assert low <= value <= high and value > 0.7
