@@ -10,7 +10,9 @@ box IoU >= 0.5, highest score) gives a row: its mesh's error, 1 - IoU at 32^3 to
 the canonical frame (Table 3's IoU), against three signals: the shape uncertainty (1 - mean pairwise
 IoU of the K hypotheses), the detection score and the mesh-to-points distance the score weighting
 uses. For each: Spearman's rank correlation with the error and the AUROC of telling meshes with
-IoU < 0.5 from the rest, with 95% bootstrap intervals over objects (2000 resamples).
+IoU < 0.5 from the rest, with 95% bootstrap intervals over objects (2000 resamples, the same for
+every signal); and, within each class, the Spearman of signal and error less their class means, beside
+the class mean of the uncertainty as a signal: a signal that only knows which classes are hard.
 
 What the latent carries: the latent encoder q(z | occupancy samples of the GT shape, shape code) on
 each matched object, its KL to N(0, I) per dimension (what the training's KL term measures) and how
@@ -104,15 +106,21 @@ def auroc(signal: np.ndarray, positive: np.ndarray) -> float:
     return float(stats.mannwhitneyu(pos, neg).statistic / (len(pos) * len(neg)))
 
 
-def with_interval(fn, signal: np.ndarray, error: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
-    """fn(signal, error) and its 95% bootstrap interval over the objects."""
-    value = fn(signal, error)
-    draws = []
-    for _ in range(BOOTSTRAP):
-        pick = rng.integers(0, len(error), len(error))
-        draws.append(fn(signal[pick], error[pick]))
-    low, high = np.nanpercentile(draws, [2.5, 97.5])
-    return value, float(low), float(high)
+def paired_intervals(fns, signals: list[np.ndarray], error: np.ndarray, rng: np.random.Generator
+                     ) -> list[list[tuple[float, float, float]]]:
+    """Each fn(signal, error) of each signal with its 95% bootstrap interval; every signal is
+    resampled with the same draws of the objects, so that signals compare pair by pair.
+    -> [signal][fn] (value, low, high)."""
+    picks = [rng.integers(0, len(error), len(error)) for _ in range(BOOTSTRAP)]
+    out = []
+    for signal in signals:
+        row = []
+        for fn in fns:
+            draws = [fn(signal[pick], error[pick]) for pick in picks]
+            low, high = np.nanpercentile(draws, [2.5, 97.5])
+            row.append((fn(signal, error), float(low), float(high)))
+        out.append(row)
+    return out
 
 
 def spearman(signal: np.ndarray, error: np.ndarray) -> float:
@@ -121,6 +129,12 @@ def spearman(signal: np.ndarray, error: np.ndarray) -> float:
 
 def separates_bad(signal: np.ndarray, error: np.ndarray) -> float:
     return auroc(signal, error > 1 - BAD_IOU)
+
+
+def class_means(values: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """Each object's class mean of `values` (over these objects). (n,), (n,) -> (n,)."""
+    means = {c: values[classes == c].mean() for c in np.unique(classes)}
+    return np.array([means[c] for c in classes])
 
 
 def shaded(triangles: np.ndarray, colour: np.ndarray) -> np.ndarray:
@@ -221,19 +235,29 @@ def main() -> None:
 
 
 def report(rows: list[dict], args, num_scenes: int, plain: float, sampled: float) -> str:
-    rng = np.random.default_rng(1)
+    from rfdnet.classes import CLASS_NAMES
+
     error = np.array([1 - r["iou_32"] for r in rows])
+    classes = np.array([r["class_id"] for r in rows])
+    unc = np.array([r["uncertainty"] for r in rows])
     signals = [
-        ("shape uncertainty, z ~ N(0, I) (ours)", np.array([r["uncertainty"] for r in rows])),
+        ("shape uncertainty, z ~ N(0, I) (ours)", unc),
         ("shape uncertainty, z ~ N(0, 4 I)", np.array([r["uncertainty_wide"] for r in rows])),
+        ("its class's mean shape uncertainty (no per-object information)", class_means(unc, classes)),
         ("1 - detection score", 1 - np.array([r["detection_score"] for r in rows])),
         ("1 - score (detection score x mesh agreement)", 1 - np.array([r["score"] for r in rows])),
         ("mesh-to-points distance", np.array([r["mesh_distance"] for r in rows])),
     ]
+    # Within a class: the signal and the error less their class means, so that a signal that only
+    # knows which classes are hard scores 0.
+    within = [signal - class_means(signal, classes) for _, signal in signals]
+    residual_error = error - class_means(error, classes)
+    overall = paired_intervals((spearman, separates_bad), [signal for _, signal in signals], error,
+                               np.random.default_rng(1))
+    inside = paired_intervals((spearman,), within, residual_error, np.random.default_rng(1))
     kl = np.array([r["kl"] for r in rows])  # (objects, L)
     per_dim = kl.mean(axis=0)
     active = int((per_dim > KL_ACTIVE).sum())
-    unc = signals[0][1]
     command = (f"python benchmarks/bench_uncertainty.py --data {args.data} --samples {args.samples}"
                + (f" --weights {args.weights}" if args.weights else "")
                + (f" --out {args.out}" if args.out else "") + (f" --figure {args.figure}" if args.figure else ""))
@@ -246,15 +270,22 @@ def report(rows: list[dict], args, num_scenes: int, plain: float, sampled: float
         f" at {RESOLUTION}^3, fp32, detection score > 0.5; {len(rows)} GT objects matched (same class, box IoU >= 0.5), "
         f"{int((error > 1 - BAD_IOU).sum())} of them with IoU@32 < {BAD_IOU}. Shape uncertainty: 1 - mean pairwise IoU "
         f"(16^3 grid) of K = {args.samples} shapes decoded from z ~ N(0, I). Error: 1 - IoU at 32^3 to the GT shape "
-        f"in the canonical frame. Intervals: 95% bootstrap over objects ({BOOTSTRAP} resamples). CPU: {cpu_description()}.",
+        f"in the canonical frame. Within a class: Spearman of the signal and the error each less its class mean. "
+        f"Intervals: 95% bootstrap over objects, the same {BOOTSTRAP} resamples for every signal. "
+        f"CPU: {cpu_description()}.",
         "",
-        "| signal | Spearman rho with the error | AUROC, IoU < 0.5 vs the rest |",
-        "| --- | --- | --- |",
+        "| signal | Spearman rho with the error | AUROC, IoU < 0.5 vs the rest | Spearman within a class |",
+        "| --- | --- | --- | --- |",
     ]
-    for name, signal in signals:
-        rho = with_interval(spearman, signal, error, rng)
-        area = with_interval(separates_bad, signal, error, rng)
-        lines.append(f"| {name} | {rho[0]:.2f} [{rho[1]:.2f}, {rho[2]:.2f}] | {area[0]:.2f} [{area[1]:.2f}, {area[2]:.2f}] |")
+    for (name, _), (rho, area), (rho_in,) in zip(signals, overall, inside):
+        lines.append(f"| {name} | {rho[0]:.2f} [{rho[1]:.2f}, {rho[2]:.2f}] | {area[0]:.2f} [{area[1]:.2f}, {area[2]:.2f}] "
+                     f"| {rho_in[0]:.2f} [{rho_in[1]:.2f}, {rho_in[2]:.2f}] |")
+    lines += ["", "Per class, shape uncertainty against the error:", "",
+              "| class | objects | mean uncertainty | mean error | Spearman |", "| --- | ---: | ---: | ---: | ---: |"]
+    for c in np.unique(classes):
+        mine = classes == c
+        rho = spearman(unc[mine], error[mine]) if mine.sum() > 2 else float("nan")
+        lines.append(f"| {CLASS_NAMES[c]} | {int(mine.sum())} | {unc[mine].mean():.3f} | {error[mine].mean():.3f} | {rho:.2f} |")
     lines += [
         "",
         f"Shape uncertainty over the objects: median {np.median(unc):.3f}, 90th percentile {np.percentile(unc, 90):.3f}, "

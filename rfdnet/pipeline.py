@@ -89,26 +89,40 @@ def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = 
     return results
 
 
+# Seed of the latent samples: a scan gets the same hypotheses every time.
+HYPOTHESIS_SEED = 0
+# Hypotheses decoded at a time: each holds the decoder's folded per-object constants (about 3 MB at
+# the paper's width), so a room of 30 objects at K = 16 would otherwise hold 1.4 GB at once.
+HYPOTHESIS_CHUNK = 64
+
+
 @torch.no_grad()
 def shape_hypotheses(network: RfDNet, code: Tensor, levels: Tensor, num_samples: int,
-                     decoder_dtype: torch.dtype = torch.float32, seed: int = 0, spread: float = 1.0
+                     decoder_dtype: torch.dtype = torch.float32, spread: float = 1.0
                      ) -> tuple[np.ndarray, list[list[trimesh.Trimesh]]]:
-    """K shapes per object decoded from latent codes z ~ N(0, I), and the objects' shape uncertainty
-    (rfdnet.mesh.hypotheses: 1 - mean pairwise IoU on a 16^3 grid).
+    """K shapes per object decoded from latent codes z ~ N(0, spread^2 I), and the objects' shape
+    uncertainty (rfdnet.mesh.hypotheses: 1 - mean pairwise IoU on a 16^3 grid).
 
     code: (P, D_s) shape codes; levels: (P,) iso-level logits -> (uncertainty (P,) float32, per object
-    K canonical meshes, marching cubes at 16^3, drawn translucent over the mesh). seed: the samples
-    of z, fixed so that a scan gets the same hypotheses every time; spread: z ~ N(0, spread^2 I)
-    (1: the prior the KL term trained towards).
+    K canonical meshes, marching cubes at 16^3, drawn translucent over the mesh). spread: 1 is the
+    prior the KL term trained towards. The samples are drawn from HYPOTHESIS_SEED.
     """
     p, k = code.shape[0], num_samples
-    generator = torch.Generator().manual_seed(seed)
+    generator = torch.Generator().manual_seed(HYPOTHESIS_SEED)
     z = spread * torch.randn(p * k, network.decoder.latent_dim, generator=generator).to(code)
-    field = network.decoder_field(code.repeat_interleave(k, dim=0), decoder_dtype, z=z)
-    sample_levels = levels.repeat_interleave(k)
-    grids, uncertainty = hypothesis_grids(lambda q, o: field(q, o) - sample_levels[o], p, k)
-    meshes = [[grid_to_mesh(grid) for grid in samples] for samples in grids.numpy()]
-    return uncertainty.numpy().astype(np.float32), meshes
+    per_chunk = max(1, HYPOTHESIS_CHUNK // k)  # objects a chunk
+    uncertainty, meshes = [], []
+    for start in range(0, p, per_chunk):
+        rows = slice(start, min(start + per_chunk, p))
+        n = rows.stop - rows.start
+        field = network.decoder_field(code[rows].repeat_interleave(k, dim=0), decoder_dtype,
+                                      z=z[rows.start * k:rows.stop * k])
+        sample_levels = levels[rows].repeat_interleave(k)
+        grids, spread_of = hypothesis_grids(lambda q, o: field(q, o) - sample_levels[o], n, k)
+        uncertainty.append(spread_of)
+        meshes += [[grid_to_mesh(grid) for grid in samples] for samples in grids.numpy()]
+        field = grids = None  # this chunk's decoder constants go before the next chunk's are made
+    return torch.cat(uncertainty).numpy().astype(np.float32), meshes
 
 
 def shape_codes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], scene: int, proposals: np.ndarray,

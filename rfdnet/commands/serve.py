@@ -23,7 +23,7 @@ def run_serve(host: str = "127.0.0.1", port: int = 8000, weights: str | os.PathL
     try:
         import uvicorn
 
-        from rfdnet.serve.app import create_app
+        from rfdnet.serve.app import LOOPBACK_HOSTS, create_app
     except ImportError as exc:
         raise InputError(f"rfdnet serve needs the serve extra ({exc.name} is missing): "
                          f"pip install 'rfdnet[serve]'") from None
@@ -34,7 +34,7 @@ def run_serve(host: str = "127.0.0.1", port: int = 8000, weights: str | os.PathL
     model = load_model(weights, device, precision)
     work = Path(tempfile.mkdtemp(prefix="rfdnet-serve-"))
     try:
-        app = create_app(model, work, max_upload_mb)
+        app = create_app(model, work, max_upload_mb, allowed_hosts=LOOPBACK_HOSTS if host in LOOPBACK else None)
         where = f"[{host}]" if ":" in host else host
         note = "" if host in LOOPBACK else " (reachable from other machines)"
         print(f"rfdnet serve: http://{where}:{port}/{note}; Ctrl-C stops it", flush=True)

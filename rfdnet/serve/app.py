@@ -7,7 +7,8 @@ Routes:
   fields named like `rfdnet infer`'s flags (`up`, `scale`, `resolution`, `score_threshold`,
   `voxel_size`, `mesh_error_mm`, `full_meshes`, `shape_samples`); the answer is `rfdnet infer`'s detections.json
   (its `input` the uploaded file's name). Errors: `{"error": "..."}` with a 4xx status (400 bad
-  input, 413 too large, 422 a scan rfdnet cannot use), 503 while the server stops.
+  input, 403 a request from another site's page, 413 too large, 422 a scan rfdnet cannot use, 429
+  the queue full), 503 while the server stops, 500 a bug.
 - `POST /api/jobs`: the same form (or `demo=1` for the demo room instead of a file) queued for the
   page -> 202 `{"id", "position"}`; `GET /api/jobs/{id}`: its state, stage and place in the queue;
   `GET /api/jobs/{id}/figure`: the 3D view (plotly JSON) and the objects; `GET
@@ -16,7 +17,9 @@ Routes:
 
 Uploads go to a folder of the job's own under the server's work folder and are removed with it;
 a body over the size limit is refused from its Content-Length before it is read, or as soon as it
-passes the limit.
+passes the limit. A POST whose Origin is another site is refused, so that a web page the user opens
+elsewhere cannot send scans here (loopback servers also take only loopback Host names: no DNS
+rebinding).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 from starlette.datastructures import UploadFile
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import ClientDisconnect
 
 from rfdnet.api import DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, Predictor, check_mesh_error
@@ -46,14 +50,15 @@ from rfdnet.commands.demo import DEMO_POINTS, DEMO_SEED
 from rfdnet.commands.infer import write_outputs
 from rfdnet.data.io import read_points
 from rfdnet.errors import InputError, first_line
-from rfdnet.serve.jobs import DONE, FAILED, Job, JobQueue
+from rfdnet.serve.jobs import DONE, FAILED, STOPPING, Job, JobQueue, QueueFull
 from rfdnet.viz.viewer import plotly_bundle, viewer_figure
 
 DEFAULT_MAX_UPLOAD_MB = 200.0
 SCAN_SUFFIXES = (".ply", ".obj", ".off", ".npy", ".npz", ".xyz", ".txt", ".csv", ".pcd")
 RESULT_FILES = ("detections.json", "scene.glb", "meshes.zip", "viewer.html", "render.png")
 OPTION_FIELDS = ("up", "scale", "resolution", "score_threshold", "voxel_size", "mesh_error_mm", "full_meshes",
-                 "shape_samples", "demo")
+                 "shape_samples")
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]")
 MAX_SHAPE_SAMPLES = 16  # each costs an eighth of a 32^3 mesh per object: more would hold the queue
 _CHUNK = 1 << 20
 
@@ -71,18 +76,16 @@ class PredictOptions:
     shape_samples: int = 0
 
     @classmethod
-    def from_form(cls, form: Mapping[str, Any]) -> "PredictOptions":
-        """Options from form fields (strings); an empty field takes the default. InputError names
-        the field of a bad value."""
-        unknown = sorted(set(form) - set(OPTION_FIELDS) - {"file"})
+    def from_form(cls, form: Mapping[str, Any], extra: tuple[str, ...] = ()) -> "PredictOptions":
+        """Options from form fields (strings); an empty field takes the default; `extra`: other
+        fields the route reads itself. InputError names the field of a bad value."""
+        allowed = (*OPTION_FIELDS, *extra)
+        unknown = sorted(set(form) - set(allowed) - {"file"})
         if unknown:
-            raise InputError(f"unknown form field(s) {', '.join(unknown)}; options: {', '.join(OPTION_FIELDS)}")
+            raise InputError(f"unknown form field(s) {', '.join(unknown)}; options: {', '.join(allowed)}")
 
         def text(name: str) -> str | None:
-            value = form.get(name)
-            if isinstance(value, UploadFile):
-                raise InputError(f"form field {name!r} must be a value, not a file")
-            return value.strip() if value is not None and value.strip() else None
+            return form_text(form, name)
 
         def number(name: str, kind: type = float) -> Any:
             value = text(name)
@@ -111,12 +114,23 @@ class PredictOptions:
         mesh_error = number("mesh_error_mm")
         if (text("full_meshes") or "").lower() in ("1", "true", "yes", "on"):
             mesh_error = 0.0
-        options = cls(up=up, scale=number("scale"), resolution=resolution,
+        scale = number("scale")
+        if scale is not None and not 0.0 < scale < float("inf"):
+            raise InputError(f"form field 'scale': expected a number > 0 (0.001 for millimetres), got {scale}")
+        options = cls(up=up, scale=scale, resolution=resolution,
                       score_threshold=DEFAULT_SCORE_THRESHOLD if threshold is None else threshold,
                       voxel_size=voxel_size, mesh_error_mm=DEFAULT_MESH_ERROR_MM if mesh_error is None else mesh_error,
                       shape_samples=samples)
         check_mesh_error(options.mesh_error_mm)
         return options
+
+
+def form_text(form: Mapping[str, Any], name: str) -> str | None:
+    """A form field's value stripped, None when absent or empty; InputError when it is a file."""
+    value = form.get(name)
+    if isinstance(value, UploadFile):
+        raise InputError(f"form field {name!r} must be a value, not a file")
+    return value.strip() if value is not None and value.strip() else None
 
 
 class UploadTooLarge(Exception):
@@ -215,9 +229,10 @@ class ApiError(Exception):
 
 
 def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_UPLOAD_MB,
-               keep: int = 8) -> FastAPI:
+               keep: int = 8, allowed_hosts: tuple[str, ...] | None = None) -> FastAPI:
     """The app over a loaded model. work: a folder the server owns (uploads and results; removed
-    when the app shuts down); keep: finished page jobs whose files stay downloadable."""
+    when the app shuts down); keep: finished page jobs whose files stay downloadable;
+    allowed_hosts: the Host names it answers (None: any; a loopback server takes LOOPBACK_HOSTS)."""
     limit = int(max_upload_mb * 1e6)
     queue = JobQueue(work, keep)
 
@@ -230,6 +245,8 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
     app = FastAPI(title="rfdnet", docs_url=None, redoc_url=None, lifespan=lifespan)
     app.state.queue = queue
     app.add_middleware(UploadLimit, limit=limit)
+    if allowed_hosts is not None:
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=list(allowed_hosts))
 
     @app.exception_handler(ApiError)
     async def refused(request: Request, exc: ApiError) -> JSONResponse:
@@ -243,12 +260,22 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         return _error(400, "invalid request")
 
+    @app.exception_handler(Exception)
+    async def bug(request: Request, exc: Exception) -> JSONResponse:  # logged by uvicorn too
+        return _error(500, f"internal error: {first_line(exc)} ({exc.__class__.__name__})")
+
     async def accept(request: Request, allow_demo: bool) -> Job:
         """Read the form, copy the upload into a new job folder, queue the job; ApiError if refused."""
+        if queue.stopping:
+            raise ApiError(503, STOPPING)
+        origin = request.headers.get("origin")
+        if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+            raise ApiError(403, f"a request from the page of another site ({origin}) is refused")
+        extra = ("demo",) if allow_demo else ()
         try:
-            async with request.form(max_files=1, max_fields=len(OPTION_FIELDS) + 1) as form:
-                options = PredictOptions.from_form(form)
-                if allow_demo and (form.get("demo") or "").strip().lower() in ("1", "true", "on"):
+            async with request.form(max_files=1, max_fields=len(OPTION_FIELDS) + 2) as form:
+                options = PredictOptions.from_form(form, extra)
+                if allow_demo and (form_text(form, "demo") or "").lower() in ("1", "true", "on"):
                     scan, name = None, f"demo room (seed {DEMO_SEED})"
                     job_id, folder = queue.new_folder()
                 else:
@@ -267,6 +294,9 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
                         with scan.open("wb") as out:
                             while chunk := await upload.read(_CHUNK):
                                 out.write(chunk)
+                    except OSError as exc:
+                        shutil.rmtree(folder, ignore_errors=True)
+                        raise ApiError(507, f"the server could not store the upload: {first_line(exc)}") from None
                     except BaseException:
                         shutil.rmtree(folder, ignore_errors=True)
                         raise
@@ -280,7 +310,13 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
             raise ApiError(400, f"not a multipart form with the scan in field 'file' ({exc.detail})") from None
         except (AssertionError, KeyError, ValueError) as exc:
             raise ApiError(400, f"not a multipart form with the scan in field 'file' ({first_line(exc)})") from None
-        return queue.submit(job_id, folder, lambda job: run_prediction(model, job, scan, name, options))
+        try:
+            return queue.submit(job_id, folder, lambda job: run_prediction(model, job, scan, name, options),
+                                kept=allow_demo)
+        except QueueFull:
+            raise ApiError(429, f"{queue.max_pending} scans wait already; try again later") from None
+        except RuntimeError:
+            raise ApiError(503, STOPPING) from None
 
     def find(job_id: str) -> Job:
         job = queue.get(job_id)
@@ -334,7 +370,10 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
         job = find(job_id)
         if job.state != DONE:
             raise ApiError(409, f"job {job_id} is {job.state}: no view yet")
-        view = json.loads((job.folder / "figure.json").read_text())
+        try:
+            view = json.loads((job.folder / "figure.json").read_text())
+        except FileNotFoundError:  # pushed out by newer jobs since find()
+            raise ApiError(404, f"no job {job_id!r} (finished jobs are kept for the last {keep} only)") from None
         return JSONResponse({**view, "detections": job.document})
 
     @app.get("/api/jobs/{job_id}/files/{name}")
@@ -344,10 +383,14 @@ def create_app(model: Predictor, work: Path, max_upload_mb: float = DEFAULT_MAX_
             raise ApiError(404, f"no file {name!r}; files: {', '.join(RESULT_FILES)}")
         if job.state != DONE:
             raise ApiError(409, f"job {job_id} is {job.state}: no files yet")
+        if not (job.result / name).is_file():  # pushed out by newer jobs since find()
+            raise ApiError(404, f"no job {job_id!r} (finished jobs are kept for the last {keep} only)")
         return FileResponse(job.result / name, filename=name)
 
     return app
 
 
 def _job_status(error: str) -> int:
+    if error == STOPPING:
+        return 503
     return 500 if error.startswith("internal error") else _status_of(error)

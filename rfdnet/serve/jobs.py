@@ -13,6 +13,7 @@ import collections
 import ctypes
 import ctypes.util
 import dataclasses
+import functools
 import gc
 import shutil
 import threading
@@ -24,6 +25,7 @@ from typing import Callable
 from rfdnet.errors import InputError, first_line
 
 QUEUED, RUNNING, DONE, FAILED = "queued", "running", "done", "error"
+STOPPING = "the server is stopping"  # the error of the jobs still waiting when the queue stops
 
 
 @dataclasses.dataclass
@@ -42,6 +44,7 @@ class Job:
     finished: float | None = None
     document: dict | None = None
     error: str | None = None
+    kept: bool = True  # a page's job, its files kept once done; an API answer's is dropped when sent
     cancelled: bool = False  # its client went away while it ran: dropped once the model returns
     done: threading.Event = dataclasses.field(default_factory=threading.Event)
 
@@ -57,12 +60,18 @@ class Job:
         return (self.finished or time.monotonic()) - self.started
 
 
-class JobQueue:
-    """Jobs run by one worker thread. keep: finished jobs kept for the page to fetch their files."""
+class QueueFull(Exception):
+    """As many jobs wait or run as the queue takes."""
 
-    def __init__(self, root: Path, keep: int = 8):
+
+class JobQueue:
+    """Jobs run by one worker thread. keep: finished page jobs kept for the page to fetch their
+    files; max_pending: jobs that may wait or run at once (each holds its upload on disk)."""
+
+    def __init__(self, root: Path, keep: int = 8, max_pending: int = 16):
         self.root = root
         self.keep = keep
+        self.max_pending = max_pending
         self._jobs: dict[str, Job] = {}
         self._waiting: collections.deque[Job] = collections.deque()
         self._finished: collections.deque[str] = collections.deque()
@@ -78,10 +87,17 @@ class JobQueue:
         folder.mkdir(parents=True)
         return job_id, folder
 
-    def submit(self, job_id: str, folder: Path, run: Callable[[Job], dict]) -> Job:
-        """Queue `run(job)` (-> the detections document; InputError for bad input) as job `job_id`."""
-        job = Job(job_id, folder, run)
+    def submit(self, job_id: str, folder: Path, run: Callable[[Job], dict], kept: bool = True) -> Job:
+        """Queue `run(job)` (-> the detections document; InputError for bad input) as job `job_id`.
+        kept: a page's job (Job.kept). QueueFull (its folder removed) when max_pending are pending;
+        RuntimeError once the queue stops."""
+        job = Job(job_id, folder, run, kept=kept)
         with self._lock:
+            if self._stopping or self._pending() >= self.max_pending:
+                shutil.rmtree(folder, ignore_errors=True)
+                if self._stopping:
+                    raise RuntimeError("the queue is stopping")
+                raise QueueFull()
             self._jobs[job_id] = job
             self._waiting.append(job)
             self._lock.notify()
@@ -97,13 +113,20 @@ class JobQueue:
             if job.state != QUEUED:
                 return 0
             running = any(j.state == RUNNING for j in self._jobs.values())
-            return int(running) + next(i for i, j in enumerate(self._waiting) if j is job)
+            return int(running) + next((i for i, j in enumerate(self._waiting) if j is job), 0)
 
     @property
     def pending(self) -> int:
         """Jobs waiting or running."""
         with self._lock:
-            return len(self._waiting) + sum(j.state == RUNNING for j in self._jobs.values())
+            return self._pending()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stopping
+
+    def _pending(self) -> int:
+        return len(self._waiting) + sum(j.state == RUNNING for j in self._jobs.values())
 
     def cancel(self, job: Job) -> None:
         """Drop a job whose client went away: taken out of the queue if it still waits, its folder
@@ -123,12 +146,16 @@ class JobQueue:
             self._drop(job)
 
     def stop(self) -> None:
-        """Stop the worker after the job it runs, drop every job, remove the work folder."""
+        """Stop the worker after the job it runs (waiting jobs fail with STOPPING), drop
+        every job, remove the work folder once the worker has let go of it."""
         with self._lock:
             self._stopping = True
-            self._waiting.clear()
+            while self._waiting:
+                job = self._waiting.popleft()
+                job.state, job.error, job.stage = FAILED, STOPPING, FAILED
+                job.done.set()
             self._lock.notify()
-        self._worker.join(timeout=60)
+        self._worker.join()
         with self._lock:
             for job in list(self._jobs.values()):
                 self._drop(job)
@@ -165,7 +192,7 @@ class JobQueue:
                 shutil.rmtree(job.folder / "upload", ignore_errors=True)
                 if job.cancelled:
                     self._drop(job)
-                else:
+                elif job.kept:
                     self._finished.append(job.id)
                     while len(self._finished) > self.keep:
                         self._drop(self._jobs[self._finished[0]])
@@ -175,11 +202,15 @@ class JobQueue:
 def release_free_memory() -> None:
     """Return the C heap's free pages to the system (glibc's malloc_trim), so the server's resident
     memory goes back to its idle level after a large request; a no-op elsewhere."""
-    name = ctypes.util.find_library("c")
-    if name is None:
-        return
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
+
+
+@functools.cache
+def _malloc_trim() -> Callable[[int], int] | None:
+    name = ctypes.util.find_library("c")  # runs ldconfig: once
     try:
-        trim = ctypes.CDLL(name).malloc_trim
+        return None if name is None else ctypes.CDLL(name).malloc_trim
     except (OSError, AttributeError):
-        return
-    trim(0)
+        return None

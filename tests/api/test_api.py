@@ -322,8 +322,6 @@ def test_export_of_checkpoints_from_rfdnet_train(tmp_path, one_thread):
 
 
 def test_shape_samples_give_each_object_its_hypotheses_and_uncertainty(tmp_path, one_thread):
-    from rfdnet import load_model
-
     scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
     model = load_model_of(tmp_path, z_weight=1.0)
     plain = model.predict(scene.points)

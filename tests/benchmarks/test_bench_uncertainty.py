@@ -1,4 +1,4 @@
-"""benchmarks/bench_uncertainty.py's statistics: AUROC, KL per dimension, bootstrap intervals."""
+"""benchmarks/bench_uncertainty.py's statistics: AUROC, KL per dimension, paired bootstrap, class means."""
 
 import importlib.util
 from pathlib import Path
@@ -33,9 +33,17 @@ def test_kl_per_dimension_is_zero_at_the_prior_and_grows_away_from_it(bench):
     torch.testing.assert_close(kl, torch.tensor([0.5, 0.5 * (0.25 - 1) - np.log(0.5)]))
 
 
-def test_bootstrap_interval_holds_the_value(bench):
+def test_paired_intervals_hold_their_values(bench):
     rng = np.random.default_rng(0)
     error = rng.random(60)
-    signal = error + 0.3 * rng.random(60)
-    value, low, high = bench.with_interval(bench.spearman, signal, error, np.random.default_rng(1))
-    assert low <= value <= high and value > 0.7
+    good, noise = error + 0.3 * rng.random(60), rng.random(60)
+    (rho_good,), (rho_noise,) = bench.paired_intervals((bench.spearman,), [good, noise], error, np.random.default_rng(1))
+    for value, low, high in (rho_good, rho_noise):
+        assert low <= value <= high
+    assert rho_good[0] > 0.7 and rho_noise[1] < 0 < rho_noise[2]
+
+
+def test_class_means_leave_no_within_class_signal(bench):
+    classes = np.array([0, 0, 1, 1, 1])
+    values = np.array([1.0, 3.0, 10.0, 20.0, 30.0])
+    np.testing.assert_allclose(bench.class_means(values, classes), [2, 2, 20, 20, 20])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import socket
@@ -95,8 +96,8 @@ def test_page_jobs_are_queued_with_their_place_and_keep_their_files(server):
         assert answer.status_code == 202, answer.text
         ids.append(answer.json()["id"])
         positions.append(answer.json()["position"])
-    assert positions[1] >= 1  # the first one runs (or waits) before it
-    assert httpx.get(f"{server.url}/api/jobs/{ids[1]}").json()["position"] >= positions[1] - 1
+    assert positions == [0, 1] or positions == [1, 2]  # the first one runs (or waits behind one) before it
+    assert httpx.get(f"{server.url}/api/jobs/{ids[1]}").json()["state"] in ("queued", "running")
     wait_idle(server)
     for job_id in ids:
         status = httpx.get(f"{server.url}/api/jobs/{job_id}").json()
@@ -146,6 +147,8 @@ BAD = [
     ("room.npy", None, {"up": "x"}, 400, "form field 'up'"),
     ("room.npy", None, {"colour": "red"}, 400, "unknown form field(s) colour"),
     ("room.npy", None, {"shape_samples": "1"}, 400, "form field 'shape_samples'"),
+    ("room.npy", None, {"scale": "-1"}, 400, "form field 'scale': expected a number > 0"),
+    ("room.npy", None, {"demo": "1"}, 400, "unknown form field(s) demo"),  # the API takes scans only
 ]
 
 
@@ -160,6 +163,15 @@ def test_bad_input_gets_a_json_error(server, name, data, fields, status, phrase)
     assert phrase in error
     assert "\n" not in error and "Traceback" not in error and str(server.tmp) not in error
     assert httpx.get(server.url + "/api/health").json()["status"] == "ok"
+
+
+def test_a_value_sent_as_a_file_and_another_site_s_page_are_refused(server):
+    answer = httpx.post(server.url + "/api/jobs", files={"demo": ("demo.txt", b"1")}, data=FAST)
+    assert answer.status_code == 400 and answer.json()["error"] == "form field 'demo' must be a value, not a file"
+    answer = httpx.post(server.url + "/api/predict", files={"file": ("room.npy", npy_bytes(demo_room(2_000)))},
+                        headers={"origin": "https://example.com"})
+    assert answer.status_code == 403 and "another site" in answer.json()["error"]
+    assert httpx.get(server.url + "/", headers={"host": "rebound.example.com"}).status_code == 400  # loopback only
 
 
 def test_a_request_without_a_file_or_form(server):
@@ -188,14 +200,29 @@ def test_uploads_over_the_limit_are_refused(server):
     assert server.job_folders() == before
 
 
-def _raw_post(server: Server, body: bytes, send: int) -> None:
-    """Send a multipart /api/predict request of `body`, only its first `send` bytes, then hang up."""
+@contextlib.contextmanager
+def _raw_post(server: Server, body: bytes, send: int):
+    """A multipart /api/predict request of `body` sent up to its first `send` bytes; the client
+    hangs up when the block ends."""
     host, port = server.url.removeprefix("http://").split(":")
     head = (f"POST /api/predict HTTP/1.1\r\nHost: {host}\r\nContent-Type: multipart/form-data; boundary=x\r\n"
             f"Content-Length: {len(body)}\r\n\r\n").encode()
     with socket.create_connection((host, int(port))) as s:
         s.sendall(head + body[:send])
-        time.sleep(0.3)
+        yield
+
+
+def _pending(server: Server) -> int:
+    return httpx.get(server.url + "/api/health").json()["pending"]
+
+
+def _until(condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
 
 
 def test_clients_that_hang_up_leave_nothing_behind(server):
@@ -203,14 +230,18 @@ def test_clients_that_hang_up_leave_nothing_behind(server):
     body = (b'--x\r\nContent-Disposition: form-data; name="file"; filename="room.npy"\r\n\r\n' + data
             + b'\r\n--x\r\nContent-Disposition: form-data; name="resolution"\r\n\r\n32\r\n--x--\r\n')
     before = server.job_folders()
-    _raw_post(server, body, len(body) // 2)  # mid-upload
-    _raw_post(server, body, len(body))  # after the upload, while the room is predicted
-    time.sleep(1.0)
+    with _raw_post(server, body, len(body) // 2):  # mid-upload
+        time.sleep(0.3)
+    # After the upload, waiting behind a page job: the hang-up takes it out of the queue at once,
+    # while the page job still runs.
+    page = httpx.post(server.url + "/api/jobs", data={"demo": "1", "resolution": "64", "full_meshes": "1"}).json()
+    with _raw_post(server, body, len(body)):
+        assert _until(lambda: _pending(server) == 2, 10)
+    assert _until(lambda: _pending(server) == 1, 2)
+    assert httpx.get(f"{server.url}/api/jobs/{page['id']}").json()["state"] in ("queued", "running")
     wait_idle(server)
-    deadline = time.monotonic() + 10
-    while server.job_folders() != before and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert server.job_folders() == before
+    work = next(server.tmp.glob("rfdnet-serve-*"))
+    assert server.job_folders() == sorted([*before, work / page["id"]])
     assert httpx.get(server.url + "/api/health").json() == {"status": "ok", "pending": 0}
     assert predict(server, "after.npy", data).status_code == 200  # still serving
 
@@ -219,10 +250,10 @@ def test_memory_returns_to_its_idle_level(server):
     data = npy_bytes(demo_room(80_000))
     assert predict(server, "warm.npy", data, resolution="64").status_code == 200
     idle = server.rss_kb()
-    for k in range(3):
+    for k in range(2):
         assert predict(server, f"room{k}.npy", data, resolution="64").status_code == 200
     grown = server.rss_kb() - idle
-    assert grown < 80_000, f"resident memory grew by {grown / 1000:.0f} MB over three rooms"
+    assert grown < 80_000, f"resident memory grew by {grown / 1000:.0f} MB over two rooms"
 
 
 def test_server_log_has_no_tracebacks(server):

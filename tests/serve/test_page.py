@@ -9,6 +9,7 @@ import os
 import shutil
 from pathlib import Path
 
+import httpx
 import pytest
 import trimesh
 
@@ -55,9 +56,14 @@ def test_upload_the_demo_room_and_see_its_objects(server, browser, tmp_path):
     assert wait_for_state(browser, ("idle",), 10) == "idle"
     browser.find_element(By.ID, "file").send_keys(str(scan))
     Select(browser.find_element(By.NAME, "resolution")).select_by_value("32")
+    # Another client's room first: the page shows its place in the queue, then its stage.
+    httpx.post(server.url + "/api/jobs", data={"demo": "1", "resolution": "32", "full_meshes": "1"})
     browser.find_element(By.ID, "run").click()
-    state = wait_for_state(browser, ("done", "error"), 240)
+    assert wait_for_state(browser, ("queued",), 30) == "queued"
     status = browser.find_element(By.ID, "status")
+    assert "place 1" in status.text
+    assert wait_for_state(browser, ("running", "done"), 120) in ("running", "done")
+    state = wait_for_state(browser, ("done", "error"), 240)
     assert state == "done", status.text
     rows = browser.find_elements(By.CSS_SELECTOR, "#objects tbody tr")
     assert len(rows) == int(status.get_attribute("data-objects")) >= 3
