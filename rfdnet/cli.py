@@ -231,7 +231,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 
     evaluate_model(args.data, args.split, args.weights, out=args.out, resolution=args.resolution,
                    ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force,
-                   precision=args.precision)
+                   precision=args.precision, protocol=args.protocol)
 
 
 def _cmd_export_weights(args: argparse.Namespace) -> None:
@@ -405,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("--ap-mode", choices=("voc07", "area"), default="voc07",
                    help="voc07: 11-point AP, the paper's tables (default); area: VoteNet / mmdetection3d")
+    p.add_argument("--protocol", choices=("paper", "reference"), default="paper",
+                   help="completion's voxel: paper = 4.7 cm, as the paper's text says (default); reference = "
+                        "each scan's z-extent / 46, as the reference code computes it")
     p.add_argument("--max-scenes", type=_positive_int, default=None, help="evaluate the first N scenes only")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.set_defaults(func=_cmd_evaluate)

@@ -18,6 +18,9 @@ from rfdnet.eval.report import format_metrics
 from rfdnet.fileio import check_output_file, write_text
 from rfdnet.pipeline import at_resolution
 
+# Evaluation protocols: how completion voxelises the meshes (rfdnet.eval.protocol.score_split).
+PROTOCOLS = {"paper": "fixed", "reference": "scene"}
+
 
 def evaluate_model(
     data_root: str | os.PathLike,
@@ -30,21 +33,28 @@ def evaluate_model(
     device: str = "cpu",
     force: bool = False,
     precision: str = "auto",
+    protocol: str = "paper",
 ) -> dict:
     """Evaluate weights file `weights` (default: the shipped weights) on `split` of `data_root`;
     write JSON to `out` (if given) atomically, print the table; -> the metrics document.
 
     precision: the occupancy decoder's (`rfdnet.model.precision`); the document records the one used.
+    protocol: "paper" (completion voxels of 4.7 cm) or "reference" (each scan's z-extent / 46, as the
+    reference code's ISCNet.generate); both take VOC07 AP at the reference's recall levels.
     """
     start = time.perf_counter()
     if ap_mode not in AP_MODES:
         raise InputError(f"unknown ap mode {ap_mode!r}; use one of {', '.join(AP_MODES)}")
+    if protocol not in PROTOCOLS:
+        raise InputError(f"unknown protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
     if out is not None:
         check_output_file(out, force)
     model = load_model(weights, device, precision)
     inference = at_resolution(model.inference, resolution)
-    scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype)
+    scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype,
+                         completion_voxel=PROTOCOLS[protocol])
     metrics = assemble_metrics(scores, ap_mode)
+    metrics["protocol"] = protocol
     metrics.update(run_fields(inference, split, weights, model.precision))
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")

@@ -85,7 +85,8 @@ def match_detections(
     """Greedy matching of one class's detections against its ground truth, over many scenes.
 
     scores: per scene (D_s,); overlaps: per scene (D_s, G_s) -> scores (D,) of all scenes by
-    descending score (ties: scene order, then index order), tp (D,) bool in the same order.
+    descending score, tp (D,) bool in the same order. Ties are ordered as the reference's eval_det
+    orders them: numpy's default argsort of the negated scores, scene after scene concatenated.
     Each detection takes its highest-overlap ground truth in its own scene and is a true positive
     when that overlap exceeds `threshold` and no higher-ranked detection took it already; a
     detection whose best ground truth is taken is a false positive even if another one is free.
@@ -106,7 +107,7 @@ def match_detections(
     if not scores:
         return np.zeros(0), np.zeros(0, dtype=bool)
     all_scores = np.concatenate([np.asarray(s, dtype=np.float64) for s in scores])
-    order = np.argsort(-all_scores, kind="stable")
+    order = np.argsort(-all_scores)  # not kind="stable": the reference's tie order, for its exact AP
     best_gt = np.concatenate(best_gt).astype(np.int64)[order]
     best_overlap = np.concatenate(best_overlap)[order]
 
@@ -136,16 +137,18 @@ def precision_recall(scores: np.ndarray, tp: np.ndarray, num_gt: int) -> tuple[n
 def average_precision(scores: np.ndarray, tp: np.ndarray, num_gt: int, mode: str = "voc07") -> float:
     """AP of a ranked list. scores: (D,), tp: (D,) bool, num_gt > 0 -> float in [0, 1].
 
-    "voc07": mean over recall r = 0, 0.1, ..., 1 of the best precision at recall >= r (PASCAL VOC
-    2007 11-point; RfD-Net's tables). "area": area under the monotone precision envelope
-    (VOC 2010+, VoteNet and mmdetection3d).
+    "voc07": mean over the 11 recall levels r of `np.arange(0, 1.1, 0.1)` of the best precision at
+    recall >= r (PASCAL VOC 2007 11-point; RfD-Net's tables). The levels are the floating-point
+    ones of the PASCAL devkit and VoteNet's eval_det, as the reference takes them, so a recall of
+    exactly 3/10, 6/10 or 7/10 falls short of its level (0.30000000000000004, ...), and the AP is
+    the reference's to rounding. "area": area under the monotone precision envelope (VOC 2010+,
+    VoteNet and mmdetection3d).
     """
     if mode not in AP_MODES:
         raise ValueError(f"unknown ap_mode {mode!r}; expected one of {', '.join(AP_MODES)}")
     precision, recall = precision_recall(scores, tp, num_gt)
     if mode == "voc07":
-        # k / 10 rather than a float range: recall 3/10 must reach the 0.3 point.
-        levels = np.arange(11) / 10
+        levels = np.arange(0.0, 1.1, 0.1)
         reached = recall[None, :] >= levels[:, None]
         return float(np.mean(np.max(np.where(reached, precision[None, :], 0.0), axis=1, initial=0.0)))
     envelope = np.maximum.accumulate(np.concatenate([precision, [0.0]])[::-1])[::-1]

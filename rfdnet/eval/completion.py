@@ -11,7 +11,18 @@ from rfdnet.eval.ap import evaluate_instances
 from rfdnet.eval.detection import scene_field
 from rfdnet.eval.voxelize import solid_voxels, voxel_set_iou
 
-COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of RfD-Net's completion evaluation
+COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of the paper's completion evaluation (§4)
+# The reference code's instead: each scene's z-extent over this (ISCNet.generate), about 4.7 cm for a
+# ScanNet room of 2.2 m.
+SCENE_VOXEL_DIVISOR = 46
+COMPLETION_VOXEL_CHOICES = ("fixed", "scene")
+
+
+def scene_voxel_size(points: np.ndarray) -> float:
+    """The reference's completion voxel of a scan: its z-extent / SCENE_VOXEL_DIVISOR, metres.
+    points: (N, >=3), N >= 1."""
+    z = np.asarray(points)[:, 2]
+    return float(z.max() - z.min()) / SCENE_VOXEL_DIVISOR
 
 
 def mesh_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, voxel_size: float = COMPLETION_VOXEL_SIZE) -> float:

@@ -5,7 +5,8 @@
   boxes, mAP at box IoU 0.25 / 0.5;
 - completion (Table 1): the same detections scoring >= MESH_SCORE_FLOOR with their meshes, ranked by
   the pipeline's scores (times the mesh agreement when the inference settings re-score), mAP at
-  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (GT meshes: shapes/<id>.ply placed by the GT boxes);
+  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (the paper's text) or, with completion_voxel="scene",
+  at each scan's z-extent / 46 (the reference code's) (GT meshes: shapes/<id>.ply placed by the GT boxes);
 - reconstruction (Table 3): each matched GT object (rfdnet.eval.matching) compared in its canonical
   frame with the detection's mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the
   GT box diagonal, `fscore` = F-score at 1%, `occupancy_iou` on the GT shape's occupancy samples),
@@ -16,6 +17,7 @@ Points per scene: the config's num_points, drawn with the scene's index as seed.
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import os
 import time
@@ -32,7 +34,8 @@ from rfdnet.data.scene import Scene, load_scene, read_split, scene_path
 from rfdnet.detections import Detections
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import IOU_THRESHOLDS
-from rfdnet.eval.completion import COMPLETION_VOXEL_SIZE, completion_ap, completion_overlaps
+from rfdnet.eval.completion import (COMPLETION_VOXEL_CHOICES, COMPLETION_VOXEL_SIZE, SCENE_VOXEL_DIVISOR,
+                                    completion_ap, completion_overlaps, scene_voxel_size)
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.eval.matching import RECONSTRUCTION_RULE, GroundTruth, matched_reconstructions
 from rfdnet.eval.reconstruction import FSCORE_RULE, reconstruction_row, reconstruction_summary
@@ -48,6 +51,24 @@ MESH_SCORE_FLOOR = 0.05
 
 
 @dataclass
+class ScenePrediction:
+    """The evaluation's view of one scene's prediction.
+
+    detections: every detection (per-class rows after 3D NMS, threshold 0, no meshes), boxes after
+    the box refiner; meshed: the rows scoring >= MESH_SCORE_FLOOR through the whole pipeline (meshes,
+    boxes after the mesh fit and the floor snap); detector_boxes: (D, 7) the detections' boxes as
+    the detector gave them, before the refiner.
+    """
+
+    detections: Detections
+    meshed: Detections
+    detector_boxes: np.ndarray
+
+
+BOX_STEPS = ("detector", "box refiner", "mesh fit and floor snap")
+
+
+@dataclass
 class SceneScores:
     """What the metrics take from one evaluated scene, so that its meshes can go: the evaluation
     holds no more than one scene's meshes, whatever the size of the split.
@@ -55,7 +76,9 @@ class SceneScores:
     detections: every detection (boxes, classes, scores; no meshes); truth: the GT boxes and classes
     (no meshes); meshed_classes, meshed_scores (P,) the detections with meshes; completion_overlaps
     (P, G) their mesh IoU with the ground truth; reconstruction: (class id, Table-3 metrics) of each
-    matched GT object; seconds: the network's time on the scene, meshes included.
+    matched GT object; seconds: the network's time on the scene, meshes included; voxel_size: the
+    completion voxel it was scored with, metres; step_boxes: the detections' boxes after each of
+    BOX_STEPS (the last: meshed rows' final boxes, the others' refined ones).
     """
 
     detections: Detections
@@ -65,48 +88,71 @@ class SceneScores:
     completion_overlaps: np.ndarray
     reconstruction: list[tuple[int, dict]]
     seconds: float
+    voxel_size: float = COMPLETION_VOXEL_SIZE
+    step_boxes: dict[str, np.ndarray] | None = None
 
 
 def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, index: int,
-                  decoder_dtype: torch.dtype = torch.float32) -> tuple[Detections, Detections]:
-    """The evaluation detections of one scene: per-class proposals after 3D NMS.
-
-    -> (every detection, threshold 0, without meshes; those scoring >= MESH_SCORE_FLOOR with meshes,
-    through the whole pipeline). Points: num_points of the scan, drawn with seed `index`.
-    """
+                  decoder_dtype: torch.dtype = torch.float32) -> ScenePrediction:
+    """The evaluation detections of one scene: per-class proposals after 3D NMS (ScenePrediction).
+    Points: num_points of the scan, drawn with seed `index`."""
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
     with torch.no_grad():
         outputs = network.detector(points)
     detections = detect(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)
+    detector_boxes = detections[0].boxes
     if inference.refine_boxes:
         detections = refine_boxes(network, points, outputs, detections)
     meshed = reconstruct(network, points, inference, per_class=True, score_threshold=MESH_SCORE_FLOOR,
                          outputs=outputs, decoder_dtype=decoder_dtype)
-    return detections[0], meshed[0]
+    return ScenePrediction(detections[0], meshed[0], detector_boxes)
+
+
+def final_boxes(detections: Detections, meshed: Detections) -> np.ndarray:
+    """The detections' boxes after every box-moving step: a meshed row's box (after the mesh fit and
+    the floor snap) for each row of its proposal, the detections' own for proposals not meshed.
+    -> (D, 7)."""
+    boxes = np.array(detections.boxes, dtype=np.float64, copy=True)
+    moved = dict(zip(np.asarray(meshed.proposals).tolist(), np.asarray(meshed.boxes)))
+    for i, proposal in enumerate(np.asarray(detections.proposals).tolist()):
+        if proposal in moved:
+            boxes[i] = moved[proposal]
+    return boxes
 
 
 def score_scene(data_root: str | os.PathLike, detections: Detections, prediction: Detections, truth: GroundTruth,
-                rng: np.random.Generator, seconds: float = 0.0) -> SceneScores:
+                rng: np.random.Generator, seconds: float = 0.0, voxel_size: float = COMPLETION_VOXEL_SIZE,
+                detector_boxes: np.ndarray | None = None) -> SceneScores:
     """One scene's SceneScores from its detections (boxes), its prediction (with meshes) and its
-    ground truth; rng draws the reconstruction's surface samples."""
+    ground truth; rng draws the reconstruction's surface samples; voxel_size: completion's, metres;
+    detector_boxes: the detections' boxes before the refiner (None: as they are)."""
+    step_boxes = dict(zip(BOX_STEPS, (detections.boxes if detector_boxes is None else detector_boxes,
+                                      detections.boxes, final_boxes(detections, prediction))))
     return SceneScores(
         detections=Detections(detections.boxes, detections.classes, detections.scores, detections.detection_scores,
                               detections.proposals),
         truth=GroundTruth(truth.boxes, truth.classes, [], truth.shape_ids),
         meshed_classes=np.asarray(prediction.classes),
         meshed_scores=np.asarray(prediction.scores),
-        completion_overlaps=completion_overlaps(prediction, truth),
+        completion_overlaps=completion_overlaps(prediction, truth, voxel_size),
         reconstruction=[(int(truth.classes[g]),
                          reconstruction_row(data_root, canonical, truth.boxes[g], truth.shape_ids[g], rng))
                         for g, _, canonical in matched_reconstructions(prediction, truth)],
         seconds=seconds,
+        voxel_size=voxel_size,
+        step_boxes=step_boxes,
     )
 
 
 def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os.PathLike, split: str,
-                max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32) -> list[SceneScores]:
+                max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32,
+                completion_voxel: str = "fixed") -> list[SceneScores]:
     """Run the pipeline over (the first `max_scenes` of) a split and score each scene as it comes.
-    -> per scene its SceneScores, what assemble_metrics takes, in any AP mode."""
+    completion_voxel: "fixed" (COMPLETION_VOXEL_SIZE, the paper's 4.7 cm) or "scene" (each scan's
+    z-extent / 46, the reference code's). -> per scene its SceneScores, what assemble_metrics takes,
+    in any AP mode."""
+    if completion_voxel not in COMPLETION_VOXEL_CHOICES:
+        raise InputError(f"unknown completion voxel {completion_voxel!r}; use one of {', '.join(COMPLETION_VOXEL_CHOICES)}")
     scene_ids = read_split(data_root, split)[:max_scenes]
     if not scene_ids:
         raise InputError(f"{data_root}: split {split!r} has no scenes")
@@ -117,10 +163,15 @@ def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
         start = time.perf_counter()
-        detections, meshed = predict_scene(network, inference, scene, index, decoder_dtype)
+        predicted = predict_scene(network, inference, scene, index, decoder_dtype)
         seconds = time.perf_counter() - start
-        scores.append(score_scene(data_root, detections, meshed, GroundTruth.of_scene(data_root, scene), rng, seconds))
-        del detections, meshed
+        voxel_size = scene_voxel_size(scene.points) if completion_voxel == "scene" else COMPLETION_VOXEL_SIZE
+        if not voxel_size > 0:
+            raise InputError(f"{scene_id}: a flat scan (z-extent 0) has no completion voxel of z-extent / 46")
+        scores.append(score_scene(data_root, predicted.detections, predicted.meshed,
+                                  GroundTruth.of_scene(data_root, scene), rng, seconds, voxel_size,
+                                  predicted.detector_boxes))
+        del predicted
         # A trimesh mesh sits in reference cycles (its caches point back at it), so only the cyclic
         # collector frees it; that runs by object counts, not bytes, and a room's meshes are few
         # objects holding much memory.
@@ -141,14 +192,36 @@ def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
     return {
         "ap_mode": ap_mode,
         "detection": map_section(detection),
+        "detection_by_step": detection_by_step(scores, ap_mode),
         "completion": map_section(completion),
         "reconstruction": reconstruction,
         "reconstruction_per_class": per_class,
         "counts": {"scenes": len(scores), "gt_objects": sum(len(t.boxes) for t in truths),
                    "reconstructed_objects": sum(len(s.reconstruction) for s in scores)},
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
-                  "completion_voxel_size_m": COMPLETION_VOXEL_SIZE, "meshed_score_floor": MESH_SCORE_FLOOR},
+                  "completion_voxel_size_m": completion_voxel_rule([s.voxel_size for s in scores]),
+                  "meshed_score_floor": MESH_SCORE_FLOOR},
     }
+
+
+def detection_by_step(scores: list[SceneScores], ap_mode: str) -> dict[str, dict[str, float]]:
+    """Detection mAP@0.25 / @0.5 of the same rows and scores with the boxes after each of BOX_STEPS:
+    what each box-moving step of the pipeline does to detection. -> {step: {"mAP@0.25", "mAP@0.5"}}."""
+    truths = [s.truth for s in scores]
+    out = {}
+    for step in BOX_STEPS:
+        rows = [dataclasses.replace(s.detections, boxes=s.step_boxes[step]) for s in scores]
+        result = evaluate_detections(rows, truths, IOU_THRESHOLDS, ap_mode)
+        out[step] = {f"mAP@{t:g}": float(result[t]["mAP"]) for t in IOU_THRESHOLDS}
+    return out
+
+
+def completion_voxel_rule(sizes: list[float]) -> float | str:
+    """The completion voxel of a split's scenes for the metrics document: the size when one served
+    every scene, else how each was chosen and their range."""
+    if len(set(sizes)) <= 1:
+        return sizes[0] if sizes else COMPLETION_VOXEL_SIZE
+    return f"each scan's z-extent / {SCENE_VOXEL_DIVISOR}: {min(sizes):.4f} to {max(sizes):.4f} m"
 
 
 def run_fields(inference: InferenceConfig, split: str, weights: str | os.PathLike | None, precision: str) -> dict:

@@ -237,7 +237,7 @@ def score_distance_rooms(network: RfDNet, inference: InferenceConfig, data_root:
     rooms = []
     for index, scene_id in enumerate(scene_ids):
         scene = load_scene(scene_path(data_root, scene_id))
-        _, meshed = predict_scene(network, inference, scene, index, decoder_dtype)
+        meshed = predict_scene(network, inference, scene, index, decoder_dtype).meshed
         rooms.append(RoomRecord.of(meshed, GroundTruth.of_scene(data_root, scene), distances=True))
         del meshed
         gc.collect()  # a room's meshes sit in reference cycles (rfdnet.eval.protocol.score_split)

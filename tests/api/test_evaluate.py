@@ -8,6 +8,7 @@ import pytest
 from rfdnet.cli import main
 from rfdnet.data.scene import load_shape_mesh
 from rfdnet.detections import Detections
+from rfdnet.eval.protocol import ScenePrediction
 from rfdnet.geometry.transforms import place_mesh
 from tests.api.test_api import write_dataset, write_tiny_weights
 
@@ -46,6 +47,7 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
     assert _evaluate(tmp_path, data, weights, "--ap-mode", "area") == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["ap_mode"] == "area" and metrics["counts"]["scenes"] == 2
+    assert metrics["protocol"] == "paper" and metrics["rules"]["completion_voxel_size_m"] == 0.047
     assert metrics["counts"]["gt_objects"] == 4
     _check_layout(metrics)
     printed = capsys.readouterr().out
@@ -72,7 +74,7 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
 
     def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
-        return truth, truth
+        return ScenePrediction(truth, truth, truth.boxes)
 
     monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights) == 0
@@ -82,6 +84,9 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
         assert metrics[section]["mAP@0.25"] == metrics[section]["mAP@0.5"] == 1.0, section
     rec = metrics["reconstruction"]
     assert metrics["counts"]["reconstructed_objects"] == 4
+    # Detection read after each box-moving step: the ground truth's boxes at every step here.
+    assert list(metrics["detection_by_step"]) == ["detector", "box refiner", "mesh fit and floor snap"]
+    assert all(step["mAP@0.5"] == 1.0 for step in metrics["detection_by_step"].values())
     assert min(rec["iou_16"], rec["iou_32"], rec["iou_64"]) > 0.99 and rec["fscore@0.02"] > 0.95
     assert rec["occupancy_iou"] > 0.99
     per_class = metrics["reconstruction_per_class"]
@@ -90,6 +95,35 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
     # Two independent dense samplings of one surface: their spacing, not the mesh, keeps F@1% below 1.
     assert 0.9 < rec["fscore"] == rec["fscore@0.01"] <= 1.0
     assert rec["chamfer_l1"] < 0.01
+
+
+def test_reference_protocol_voxelises_completion_by_each_scan_s_height(tmp_path, dataset, monkeypatch):
+    """--protocol reference: completion voxels of each scan's z-extent / 46 (recorded), the same
+    perfect score for the ground truth."""
+    from rfdnet.eval.completion import scene_voxel_size
+
+    data, weights, scenes = dataset
+
+    def truth_of():
+        return iter([Detections(
+            boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
+            detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
+            meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
+        ) for s in scenes])
+
+    expected = sorted({round(scene_voxel_size(s.points), 6) for s in scenes})
+    truths = truth_of()
+    monkeypatch.setattr("rfdnet.eval.protocol.predict_scene",
+                        lambda *a: (t := next(truths)) and ScenePrediction(t, t, t.boxes))
+    assert _evaluate(tmp_path, data, weights, "--protocol", "reference") == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["protocol"] == "reference" and metrics["completion"]["mAP@0.5"] == 1.0
+    voxel = metrics["rules"]["completion_voxel_size_m"]
+    if len(expected) > 1:
+        assert voxel == f"each scan's z-extent / 46: {expected[0]:.4f} to {expected[-1]:.4f} m"
+    else:
+        assert round(voxel, 6) == expected[0]
+    assert all(0.0 < v < 0.047 for v in expected)  # these little test rooms are lower than 2.2 m
 
 
 def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monkeypatch):
@@ -108,7 +142,7 @@ def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monke
         refs.extend(weakref.ref(m) for m in meshes)
         truth = Detections(s.boxes, s.box_classes.astype(np.int64), np.ones(s.num_objects), np.ones(s.num_objects),
                            np.arange(s.num_objects), meshes)
-        return truth, truth
+        return ScenePrediction(truth, truth, truth.boxes)
 
     refs = []
     monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)

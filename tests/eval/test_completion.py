@@ -66,3 +66,10 @@ def test_completion_map_matches_by_mesh_iou():
     assert result[0.5]["AR"]["chair"] == 0.5
     assert result[0.25]["mAP"] == 1.0  # both GTs found before the false positive
     assert result[0.5]["mAP"] == pytest.approx(6 / 11)  # VOC07: precision 1 up to recall 0.5
+
+
+def test_scene_voxel_size_is_the_scan_height_over_46():
+    from rfdnet.eval.completion import scene_voxel_size
+
+    points = np.array([[0.0, 0.0, 0.1], [3.0, 1.0, 2.4], [1.0, 5.0, 1.0]])
+    assert scene_voxel_size(points) == pytest.approx(2.3 / 46)
