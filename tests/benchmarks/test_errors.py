@@ -42,6 +42,7 @@ def test_run_script_lets_other_errors_through():
     ("benchmarks/bench_mesh.py", ["--data", "d"]),
     ("benchmarks/bench_readers.py", ["--cases", "0"]),
     ("benchmarks/bench_uncertainty.py", ["--data", "nowhere"]),
+    ("benchmarks/bench_labels.py", ["--catalogs", "missing.sh3f"]),
     ("benchmarks/bench_uncertainty.py", ["--data", "d", "--samples", "1"]),
 ])
 def test_a_benchmark_given_a_missing_file_or_a_bad_flag_prints_one_line(script, args, tmp_path):

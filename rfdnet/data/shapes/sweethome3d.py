@@ -27,14 +27,19 @@ from rfdnet.errors import InputError
 CATALOG_FILE = "PluginFurnitureCatalog.properties"
 MODEL_AXES = axes_rotation(up="+y", front="+z")
 
-# Whole categories that are never one of the 8 indoor classes (garden loungers, cars, animals...).
-OTHER_CATEGORIES = {"exterior", "vehicles", "characters", "lights", "staircases"}
-# Words that make a piece something else whatever else its name says ("Desk lamp", "Pool table").
-OTHER_WORDS = r"lamps?|lights?|lanterns?|fan|pool|football|tennis|billiard|lounge|wheelchair|workbench|toilets?|piano"
+# Whole categories that are never one of the 8 classes (cars, animals, lamps, stairs). Exterior is
+# not one: a garden chair or table looks like an indoor one, and calling it background would teach
+# the detector to miss chairs; the words below keep loungers and the like out.
+OTHER_CATEGORIES = {"vehicles", "characters", "lights", "staircases"}
+# Words that make a piece something else whatever else its name says ("Desk lamp", "Pool table",
+# "Screen door", "TV remote control", "Video projector", "Chest freezer", "Deck chair").
+OTHER_WORDS = (r"lamps?|lights?|lanterns?|fan|pool|football|tennis|billiard|lounge|loungers?|wheelchair|workbench"
+               r"|toilets?|piano|screen doors?|folding screen|room screen|room divider|paravent|remote|antennas?|aerials?"
+               r"|projectors?|freezers?|fridges?|refrigerators?|deck chair|relax chair|sun ?beds?|hammocks?")
 # First match wins, so "Television cabinet" and "TV stand" are cabinets, "Upper shelves cabinet" too.
 CLASS_WORDS: tuple[tuple[str, str], ...] = (
     ("cabinet", r"cabinets?|cupboards?|dressers?|chests?|sideboards?|wardrobes?|closets?|drawers|nightstands?"
-                r"|bedside table|tv stand|credenza"),
+                r"|bedside table|tv stand|credenza|vanity|vanities|island"),
     ("display", r"tv|televisions?|monitors?|displays?|screens?"),
     ("bathtub", r"baths?|bathtubs?|tubs?"),
     ("bookshelf", r"bookcases?|bookshel(f|ves)|shel(f|ves)"),
@@ -153,8 +158,9 @@ def _piece_field(props: dict[str, str], n: int, key: str) -> str:
 def piece_class(piece: CatalogPiece) -> int:
     """Class id of a piece from its category, name and tags; -1 for everything else.
 
-    The name decides; tags are consulted only when the name names no class ("Island" tagged
-    Cabinet). Outdoor, vehicle, animal, light and staircase categories are never a class.
+    The name decides; tags are consulted only when the name names no class ("Laundry unit"
+    tagged Cabinet). Vehicle, animal, light and staircase categories are never a class; outdoor
+    pieces are, by their names (a garden chair is a chair, a deck chair is not).
     """
     if piece.category.strip().lower() in OTHER_CATEGORIES:
         return BACKGROUND_ID

@@ -120,6 +120,24 @@ def test_yaw_rotation_in_the_catalogue_is_applied(tmp_path):
     ("Deck chair", "Exterior", "Seat", None),
     ("Wheelchair", "Miscellaneous", "", None),
     ("Bed", "Bedroom", "", None),
+    # Outdoor chairs and tables are chairs and tables; loungers are not.
+    ("Folding chair", "Exterior", "", "chair"),
+    ("Garden table", "Exterior", "Table", "table"),
+    ("Relax chair", "Exterior", "", None),
+    ("Sun lounger", "Exterior", "Chair", None),
+    ("Vanity", "Bathroom", "", "cabinet"),
+    ("Island extension", "Kitchen", "", "cabinet"),
+    # Names that hold a class word but are something else (issue 33 item 7).
+    ("Screen door", "Exterior", "Door", None),
+    ("Folding screen", "Living room", "Screen", None),
+    ("Room screen", "Bedroom", "", None),
+    ("TV remote control", "Living room", "TV", None),
+    ("Roof antennas", "Exterior", "TV", None),
+    ("Video projector", "Office", "Display", None),
+    ("Chest freezer", "Kitchen", "Chest", None),
+    ("Computer screen", "Office", "", "display"),
+    ("Glass door cabinet", "Kitchen", "", "cabinet"),
+    ("Monitor", "Office", "Screen", "display"),
 ])
 def test_piece_class_by_category_name_and_tags(name, category, tags, expected):
     p = CatalogPiece(1, "x", name, category, tuple(t.strip() for t in tags.split(",") if t), "", "", "m.obj",
