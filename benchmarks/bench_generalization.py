@@ -30,6 +30,8 @@ from pathlib import Path
 
 import torch
 
+from _common import publish
+
 from rfdnet.api import load_model
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
 from rfdnet.data.synth.room import LAYOUTS
@@ -252,11 +254,7 @@ def main() -> None:
                   f"iou32 {_fmt(cell['iou32'])} ({cell['seconds']} s)", flush=True)
     command = "python " + " ".join(["benchmarks/bench_generalization.py", *sys.argv[1:]])
     page = report(models, sets, cells, command, time.perf_counter() - start)
-    if args.out:
-        write_text(args.out, page)
-        print(f"wrote {args.out}")
-    else:
-        print(page)
+    publish(page, args.out)
 
 
 if __name__ == "__main__":

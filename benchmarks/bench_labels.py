@@ -16,10 +16,11 @@ import csv
 from collections import Counter
 from pathlib import Path
 
+from _common import publish
+
 from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.shapes.sweethome3d import read_catalog, piece_class
 from rfdnet.errors import ArgumentParser, InputError, run_script
-from rfdnet.fileio import write_text
 
 TABLE = Path(__file__).with_name("labels") / "blendswap.csv"
 LABELS = (*CLASS_NAMES, "other")
@@ -74,11 +75,7 @@ def main() -> None:
     lines += [f"- {c} #{i} {name} ({category}): reviewed {truth}, rule {rule}"
               for c, i, name, category, truth, rule in wrong]
     page = "\n".join(lines) + "\n"
-    if args.out:
-        write_text(args.out, page)
-        print(f"wrote {args.out}: {total - len(wrong)} of {total} agree")
-    else:
-        print(page)
+    publish(page, args.out, f"{total - len(wrong)} of {total} agree")
 
 
 if __name__ == "__main__":

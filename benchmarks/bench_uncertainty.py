@@ -32,6 +32,8 @@ import numpy as np
 import torch
 from scipy import stats
 
+from _common import publish
+
 from rfdnet.api import load_model
 from rfdnet.data.dataset import occupancy_targets, prepare_points
 from rfdnet.data.scene import load_scene, load_shape, load_shape_mesh, read_split, scene_path
@@ -227,11 +229,7 @@ def main() -> None:
     page = report(rows, args, len(scene_ids), float(np.mean(plain)), float(np.mean(sampled)))
     if args.figure:
         draw_figure(shown, Path(args.figure))
-    if args.out:
-        write_text(args.out, page)
-        print(f"wrote {args.out}")
-    else:
-        print(page)
+    publish(page, args.out)
 
 
 def report(rows: list[dict], args, num_scenes: int, plain: float, sampled: float) -> str:

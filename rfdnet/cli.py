@@ -406,8 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ap-mode", choices=("voc07", "area"), default="voc07",
                    help="voc07: 11-point AP, the paper's tables (default); area: VoteNet / mmdetection3d")
     p.add_argument("--protocol", choices=("paper", "reference"), default="paper",
-                   help="completion's voxel: paper = 4.7 cm, as the paper's text says (default); reference = "
-                        "each scan's z-extent / 46, as the reference code computes it")
+                   help="completion's voxel size only: paper = 4.7 cm, as the paper's text says (default); "
+                        "reference = the z-extent / 46 of the points fed to the network, as the reference code")
     p.add_argument("--max-scenes", type=_positive_int, default=None, help="evaluate the first N scenes only")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.set_defaults(func=_cmd_evaluate)

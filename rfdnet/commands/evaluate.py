@@ -13,13 +13,10 @@ import time
 from rfdnet.api import load_model
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import AP_MODES
-from rfdnet.eval.protocol import assemble_metrics, run_fields, score_split
+from rfdnet.eval.protocol import PROTOCOLS, assemble_metrics, run_fields, score_split
 from rfdnet.eval.report import format_metrics
 from rfdnet.fileio import check_output_file, write_text
 from rfdnet.pipeline import at_resolution
-
-# Evaluation protocols: how completion voxelises the meshes (rfdnet.eval.protocol.score_split).
-PROTOCOLS = {"paper": "fixed", "reference": "scene"}
 
 
 def evaluate_model(
@@ -39,8 +36,8 @@ def evaluate_model(
     write JSON to `out` (if given) atomically, print the table; -> the metrics document.
 
     precision: the occupancy decoder's (`rfdnet.model.precision`); the document records the one used.
-    protocol: "paper" (completion voxels of 4.7 cm) or "reference" (each scan's z-extent / 46, as the
-    reference code's ISCNet.generate); both take VOC07 AP at the reference's recall levels.
+    protocol: "paper" (completion voxels of 4.7 cm) or "reference" (the z-extent / 46 of the points
+    fed to the network, as the reference code's ISCNet.generate): only the voxel size differs.
     """
     start = time.perf_counter()
     if ap_mode not in AP_MODES:
@@ -51,10 +48,8 @@ def evaluate_model(
         check_output_file(out, force)
     model = load_model(weights, device, precision)
     inference = at_resolution(model.inference, resolution)
-    scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype,
-                         completion_voxel=PROTOCOLS[protocol])
-    metrics = assemble_metrics(scores, ap_mode)
-    metrics["protocol"] = protocol
+    scores = score_split(model.network, inference, data_root, split, max_scenes, model.decoder_dtype, protocol)
+    metrics = assemble_metrics(scores, ap_mode, protocol)
     metrics.update(run_fields(inference, split, weights, model.precision))
     if out is not None:
         write_text(out, json.dumps(metrics, indent=2) + "\n")

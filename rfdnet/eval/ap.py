@@ -85,8 +85,10 @@ def match_detections(
     """Greedy matching of one class's detections against its ground truth, over many scenes.
 
     scores: per scene (D_s,); overlaps: per scene (D_s, G_s) -> scores (D,) of all scenes by
-    descending score, tp (D,) bool in the same order. Ties are ordered as the reference's eval_det
-    orders them: numpy's default argsort of the negated scores, scene after scene concatenated.
+    descending score, tp (D,) bool in the same order. Ties are broken as the reference's eval_det
+    breaks them, by numpy's default (unstable) argsort of the negated scores of the scenes
+    concatenated in order; which of two tied rows goes first then depends on numpy's sort and on the
+    order the rows come in (the reference's: proposal order).
     Each detection takes its highest-overlap ground truth in its own scene and is a true positive
     when that overlap exceeds `threshold` and no higher-ranked detection took it already; a
     detection whose best ground truth is taken is a false positive even if another one is free.
@@ -140,8 +142,9 @@ def average_precision(scores: np.ndarray, tp: np.ndarray, num_gt: int, mode: str
     "voc07": mean over the 11 recall levels r of `np.arange(0, 1.1, 0.1)` of the best precision at
     recall >= r (PASCAL VOC 2007 11-point; RfD-Net's tables). The levels are the floating-point
     ones of the PASCAL devkit and VoteNet's eval_det, as the reference takes them, so a recall of
-    exactly 3/10, 6/10 or 7/10 falls short of its level (0.30000000000000004, ...), and the AP is
-    the reference's to rounding. "area": area under the monotone precision envelope (VOC 2010+,
+    exactly 3/10, 6/10 or 7/10 falls short of its level (0.30000000000000004, ...), and a class's AP
+    is the reference's to rounding. (Its mAP also averages classes predicted but absent from the
+    ground truth, at AP 0; evaluate_instances leaves them out.) "area": area under the monotone precision envelope (VOC 2010+,
     VoteNet and mmdetection3d).
     """
     if mode not in AP_MODES:

@@ -15,12 +15,11 @@ COMPLETION_VOXEL_SIZE = 0.047  # metres; the voxel size of the paper's completio
 # The reference code's instead: each scene's z-extent over this (ISCNet.generate), about 4.7 cm for a
 # ScanNet room of 2.2 m.
 SCENE_VOXEL_DIVISOR = 46
-COMPLETION_VOXEL_CHOICES = ("fixed", "scene")
 
 
 def scene_voxel_size(points: np.ndarray) -> float:
-    """The reference's completion voxel of a scan: its z-extent / SCENE_VOXEL_DIVISOR, metres.
-    points: (N, >=3), N >= 1."""
+    """The reference's completion voxel: the z-extent of the points fed to the network /
+    SCENE_VOXEL_DIVISOR, metres. points: (N, >=3), N >= 1."""
     z = np.asarray(points)[:, 2]
     return float(z.max() - z.min()) / SCENE_VOXEL_DIVISOR
 

@@ -5,8 +5,9 @@
   boxes, mAP at box IoU 0.25 / 0.5;
 - completion (Table 1): the same detections scoring >= MESH_SCORE_FLOOR with their meshes, ranked by
   the pipeline's scores (times the mesh agreement when the inference settings re-score), mAP at
-  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (the paper's text) or, with completion_voxel="scene",
-  at each scan's z-extent / 46 (the reference code's) (GT meshes: shapes/<id>.ply placed by the GT boxes);
+  mesh IoU 0.25 / 0.5, meshes voxelised at 4.7 cm (protocol "paper", its text) or at the z-extent / 46
+  of the points fed to the network (protocol "reference", its code's ISCNet.generate); the IoU of two
+  voxelised meshes is ours either way (GT meshes: shapes/<id>.ply placed by the GT boxes);
 - reconstruction (Table 3): each matched GT object (rfdnet.eval.matching) compared in its canonical
   frame with the detection's mesh (voxel IoU at 16/32/64^3, Chamfer-L1 and F-scores relative to the
   GT box diagonal, `fscore` = F-score at 1%, `occupancy_iou` on the GT shape's occupancy samples),
@@ -34,8 +35,8 @@ from rfdnet.data.scene import Scene, load_scene, read_split, scene_path
 from rfdnet.detections import Detections
 from rfdnet.errors import InputError
 from rfdnet.eval.ap import IOU_THRESHOLDS
-from rfdnet.eval.completion import (COMPLETION_VOXEL_CHOICES, COMPLETION_VOXEL_SIZE, SCENE_VOXEL_DIVISOR,
-                                    completion_ap, completion_overlaps, scene_voxel_size)
+from rfdnet.eval.completion import (COMPLETION_VOXEL_SIZE, SCENE_VOXEL_DIVISOR, completion_ap, completion_overlaps,
+                                    scene_voxel_size)
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.eval.matching import RECONSTRUCTION_RULE, GroundTruth, matched_reconstructions
 from rfdnet.eval.reconstruction import FSCORE_RULE, reconstruction_row, reconstruction_summary
@@ -63,9 +64,14 @@ class ScenePrediction:
     detections: Detections
     meshed: Detections
     detector_boxes: np.ndarray
+    reference_voxel_size: float | None = None  # z-extent / 46 of the points fed to the network
 
 
+# The test-time steps that move boxes, in order: detection mAP is read after each (detection_by_step).
+# The reference scores boxes after its mesh fit, the last one.
 BOX_STEPS = ("detector", "box refiner", "mesh fit and floor snap")
+# Evaluation protocols: completion voxels of the paper's text, or of the reference code.
+PROTOCOLS = ("paper", "reference")
 
 
 @dataclass
@@ -88,8 +94,8 @@ class SceneScores:
     completion_overlaps: np.ndarray
     reconstruction: list[tuple[int, dict]]
     seconds: float
+    step_boxes: dict[str, np.ndarray]
     voxel_size: float = COMPLETION_VOXEL_SIZE
-    step_boxes: dict[str, np.ndarray] | None = None
 
 
 def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, index: int,
@@ -105,7 +111,7 @@ def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, ind
         detections = refine_boxes(network, points, outputs, detections)
     meshed = reconstruct(network, points, inference, per_class=True, score_threshold=MESH_SCORE_FLOOR,
                          outputs=outputs, decoder_dtype=decoder_dtype)
-    return ScenePrediction(detections[0], meshed[0], detector_boxes)
+    return ScenePrediction(detections[0], meshed[0], detector_boxes, scene_voxel_size(points[0].cpu().numpy()))
 
 
 def final_boxes(detections: Detections, meshed: Detections) -> np.ndarray:
@@ -121,13 +127,12 @@ def final_boxes(detections: Detections, meshed: Detections) -> np.ndarray:
 
 
 def score_scene(data_root: str | os.PathLike, detections: Detections, prediction: Detections, truth: GroundTruth,
-                rng: np.random.Generator, seconds: float = 0.0, voxel_size: float = COMPLETION_VOXEL_SIZE,
-                detector_boxes: np.ndarray | None = None) -> SceneScores:
+                rng: np.random.Generator, detector_boxes: np.ndarray, seconds: float = 0.0,
+                voxel_size: float = COMPLETION_VOXEL_SIZE) -> SceneScores:
     """One scene's SceneScores from its detections (boxes), its prediction (with meshes) and its
-    ground truth; rng draws the reconstruction's surface samples; voxel_size: completion's, metres;
-    detector_boxes: the detections' boxes before the refiner (None: as they are)."""
-    step_boxes = dict(zip(BOX_STEPS, (detections.boxes if detector_boxes is None else detector_boxes,
-                                      detections.boxes, final_boxes(detections, prediction))))
+    ground truth; rng draws the reconstruction's surface samples; detector_boxes: the detections'
+    boxes before the refiner; voxel_size: completion's, metres."""
+    step_boxes = dict(zip(BOX_STEPS, (detector_boxes, detections.boxes, final_boxes(detections, prediction))))
     return SceneScores(
         detections=Detections(detections.boxes, detections.classes, detections.scores, detections.detection_scores,
                               detections.proposals),
@@ -146,13 +151,12 @@ def score_scene(data_root: str | os.PathLike, detections: Detections, prediction
 
 def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os.PathLike, split: str,
                 max_scenes: int | None = None, decoder_dtype: torch.dtype = torch.float32,
-                completion_voxel: str = "fixed") -> list[SceneScores]:
+                protocol: str = "paper") -> list[SceneScores]:
     """Run the pipeline over (the first `max_scenes` of) a split and score each scene as it comes.
-    completion_voxel: "fixed" (COMPLETION_VOXEL_SIZE, the paper's 4.7 cm) or "scene" (each scan's
-    z-extent / 46, the reference code's). -> per scene its SceneScores, what assemble_metrics takes,
-    in any AP mode."""
-    if completion_voxel not in COMPLETION_VOXEL_CHOICES:
-        raise InputError(f"unknown completion voxel {completion_voxel!r}; use one of {', '.join(COMPLETION_VOXEL_CHOICES)}")
+    protocol: one of PROTOCOLS (the module docstring). -> per scene its SceneScores, what
+    assemble_metrics takes, in any AP mode."""
+    if protocol not in PROTOCOLS:
+        raise InputError(f"unknown protocol {protocol!r}; use one of {', '.join(PROTOCOLS)}")
     scene_ids = read_split(data_root, split)[:max_scenes]
     if not scene_ids:
         raise InputError(f"{data_root}: split {split!r} has no scenes")
@@ -162,15 +166,17 @@ def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os
         scene = load_scene(scene_path(data_root, scene_id))
         if len(scene.points) == 0:
             raise InputError(f"{scene_id}: no points")
+        if protocol == "reference" and not np.ptp(scene.points[:, 2]) > 0:
+            raise InputError(f"{scene_id}: a flat scan (z-extent 0) has no completion voxel of z-extent / 46")
         start = time.perf_counter()
         predicted = predict_scene(network, inference, scene, index, decoder_dtype)
         seconds = time.perf_counter() - start
-        voxel_size = scene_voxel_size(scene.points) if completion_voxel == "scene" else COMPLETION_VOXEL_SIZE
-        if not voxel_size > 0:
-            raise InputError(f"{scene_id}: a flat scan (z-extent 0) has no completion voxel of z-extent / 46")
+        voxel_size = COMPLETION_VOXEL_SIZE
+        if protocol == "reference":
+            voxel_size = predicted.reference_voxel_size or scene_voxel_size(scene.points)
         scores.append(score_scene(data_root, predicted.detections, predicted.meshed,
-                                  GroundTruth.of_scene(data_root, scene), rng, seconds, voxel_size,
-                                  predicted.detector_boxes))
+                                  GroundTruth.of_scene(data_root, scene), rng, predicted.detector_boxes, seconds,
+                                  voxel_size))
         del predicted
         # A trimesh mesh sits in reference cycles (its caches point back at it), so only the cyclic
         # collector frees it; that runs by object counts, not bytes, and a room's meshes are few
@@ -181,8 +187,8 @@ def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os
     return scores
 
 
-def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
-    """The metrics document from the SceneScores of a split's scenes."""
+def assemble_metrics(scores: list[SceneScores], ap_mode: str, protocol: str = "paper") -> dict:
+    """The metrics document from the SceneScores of a split's scenes, scored under `protocol`."""
     truths = [s.truth for s in scores]
     detection = evaluate_detections([s.detections for s in scores], truths, IOU_THRESHOLDS, ap_mode)
     completion = completion_ap([s.meshed_classes for s in scores], [s.meshed_scores for s in scores],
@@ -191,6 +197,7 @@ def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
     reconstruction, per_class = reconstruction_summary([row for s in scores for row in s.reconstruction])
     return {
         "ap_mode": ap_mode,
+        "protocol": protocol,
         "detection": map_section(detection),
         "detection_by_step": detection_by_step(scores, ap_mode),
         "completion": map_section(completion),
@@ -199,7 +206,9 @@ def assemble_metrics(scores: list[SceneScores], ap_mode: str) -> dict:
         "counts": {"scenes": len(scores), "gt_objects": sum(len(t.boxes) for t in truths),
                    "reconstructed_objects": sum(len(s.reconstruction) for s in scores)},
         "rules": {"reconstruction_matching": RECONSTRUCTION_RULE, "fscore": FSCORE_RULE,
-                  "completion_voxel_size_m": completion_voxel_rule([s.voxel_size for s in scores]),
+                  "completion_voxel_size_m": float(np.mean([s.voxel_size for s in scores])) if scores
+                  else COMPLETION_VOXEL_SIZE,
+                  "completion_voxel_rule": completion_voxel_rule([s.voxel_size for s in scores]),
                   "meshed_score_floor": MESH_SCORE_FLOOR},
     }
 
@@ -216,12 +225,13 @@ def detection_by_step(scores: list[SceneScores], ap_mode: str) -> dict[str, dict
     return out
 
 
-def completion_voxel_rule(sizes: list[float]) -> float | str:
-    """The completion voxel of a split's scenes for the metrics document: the size when one served
-    every scene, else how each was chosen and their range."""
-    if len(set(sizes)) <= 1:
-        return sizes[0] if sizes else COMPLETION_VOXEL_SIZE
-    return f"each scan's z-extent / {SCENE_VOXEL_DIVISOR}: {min(sizes):.4f} to {max(sizes):.4f} m"
+def completion_voxel_rule(sizes: list[float]) -> str:
+    """How the completion voxels of a split's scenes were chosen, for the metrics document (its
+    completion_voxel_size_m: their mean)."""
+    if not sizes or set(sizes) == {COMPLETION_VOXEL_SIZE}:
+        return f"fixed {COMPLETION_VOXEL_SIZE} m"
+    return (f"the z-extent / {SCENE_VOXEL_DIVISOR} of the points fed to the network, per scene: "
+            f"{min(sizes):.4f} to {max(sizes):.4f} m")
 
 
 def run_fields(inference: InferenceConfig, split: str, weights: str | os.PathLike | None, precision: str) -> dict:

@@ -8,6 +8,7 @@ import pytest
 from rfdnet.cli import main
 from rfdnet.data.scene import load_shape_mesh
 from rfdnet.detections import Detections
+from rfdnet.eval.completion import scene_voxel_size
 from rfdnet.eval.protocol import ScenePrediction
 from rfdnet.geometry.transforms import place_mesh
 from tests.api.test_api import write_dataset, write_tiny_weights
@@ -48,6 +49,7 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["ap_mode"] == "area" and metrics["counts"]["scenes"] == 2
     assert metrics["protocol"] == "paper" and metrics["rules"]["completion_voxel_size_m"] == 0.047
+    assert metrics["rules"]["completion_voxel_rule"] == "fixed 0.047 m"
     assert metrics["counts"]["gt_objects"] == 4
     _check_layout(metrics)
     printed = capsys.readouterr().out
@@ -100,29 +102,24 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
 def test_reference_protocol_voxelises_completion_by_each_scan_s_height(tmp_path, dataset, monkeypatch):
     """--protocol reference: completion voxels of each scan's z-extent / 46 (recorded), the same
     perfect score for the ground truth."""
-    from rfdnet.eval.completion import scene_voxel_size
-
     data, weights, scenes = dataset
+    truths = iter([Detections(
+        boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
+        detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
+        meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
+    ) for s in scenes])
 
-    def truth_of():
-        return iter([Detections(
-            boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
-            detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
-            meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
-        ) for s in scenes])
+    def predict(network, inference, scene, index, decoder_dtype):
+        truth = next(truths)
+        return ScenePrediction(truth, truth, truth.boxes)  # no network input: the scan's own z-extent
 
-    expected = sorted({round(scene_voxel_size(s.points), 6) for s in scenes})
-    truths = truth_of()
-    monkeypatch.setattr("rfdnet.eval.protocol.predict_scene",
-                        lambda *a: (t := next(truths)) and ScenePrediction(t, t, t.boxes))
+    monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights, "--protocol", "reference") == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["protocol"] == "reference" and metrics["completion"]["mAP@0.5"] == 1.0
-    voxel = metrics["rules"]["completion_voxel_size_m"]
-    if len(expected) > 1:
-        assert voxel == f"each scan's z-extent / 46: {expected[0]:.4f} to {expected[-1]:.4f} m"
-    else:
-        assert round(voxel, 6) == expected[0]
+    expected = [scene_voxel_size(s.points) for s in scenes]
+    assert metrics["rules"]["completion_voxel_size_m"] == pytest.approx(np.mean(expected))
+    assert "z-extent / 46" in metrics["rules"]["completion_voxel_rule"]
     assert all(0.0 < v < 0.047 for v in expected)  # these little test rooms are lower than 2.2 m
 
 

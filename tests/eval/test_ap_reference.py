@@ -1,5 +1,6 @@
-"""VOC07 11-point AP against a plain transcription of the reference's evaluation (VoteNet's
-eval_det_cls and voc_ap with use_07_metric, which RfD-Net's code calls), to 1e-9 on any input."""
+"""VOC07 11-point AP of one class against a plain transcription of the reference's evaluation
+(VoteNet's eval_det_cls and voc_ap with use_07_metric, which RfD-Net's code calls), to 1e-9. Ties in
+score are broken by numpy's default argsort on both sides, as the reference breaks them."""
 
 import numpy as np
 from hypothesis import given, settings
@@ -47,7 +48,10 @@ def ranked_detections(draw):
     if sum(num_gt) == 0:
         num_gt[0] = 1
     scores = [rng.integers(0, draw(st.integers(1, 6)), int(rng.integers(0, 25))) / 5.0 for _ in range(num_images)]
-    overlaps = [rng.random((len(s), g)) for s, g in zip(scores, num_gt)]
+    # Overlaps in quarters half the time: some sit exactly at a threshold, and rows tie for their best GT.
+    quarters = draw(st.booleans())
+    overlaps = [rng.integers(0, 5, (len(s), g)) / 4 if quarters else rng.random((len(s), g))
+                for s, g in zip(scores, num_gt)]
     return scores, overlaps, draw(st.sampled_from([0.25, 0.5]))
 
 
