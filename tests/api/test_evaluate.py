@@ -65,14 +65,19 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
     _check_layout(metrics)
 
 
-def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, capsys):
-    """The assembly itself: detections equal to the ground truth, with its placed meshes."""
-    data, weights, scenes = dataset
-    truths = iter([Detections(
+def _ground_truth_rows(data, scenes):
+    """Per scene, Detections equal to its ground truth (placed GT meshes, score 1), one after another."""
+    return iter([Detections(
         boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
         detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
         meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
     ) for s in scenes])
+
+
+def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, capsys):
+    """The assembly itself: detections equal to the ground truth, with its placed meshes."""
+    data, weights, scenes = dataset
+    truths = _ground_truth_rows(data, scenes)
 
     def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
@@ -103,11 +108,7 @@ def test_reference_protocol_voxelises_completion_by_each_scan_s_height(tmp_path,
     """--protocol reference: completion voxels of each scan's z-extent / 46 (recorded), the same
     perfect score for the ground truth."""
     data, weights, scenes = dataset
-    truths = iter([Detections(
-        boxes=s.boxes, classes=s.box_classes.astype(np.int64), scores=np.ones(s.num_objects),
-        detection_scores=np.ones(s.num_objects), proposals=np.arange(s.num_objects),
-        meshes=[place_mesh(load_shape_mesh(data, sid), box) for sid, box in zip(s.shape_ids, s.boxes)],
-    ) for s in scenes])
+    truths = _ground_truth_rows(data, scenes)
 
     def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
