@@ -248,10 +248,10 @@ def test_clients_that_hang_up_leave_nothing_behind(server):
 
 def test_memory_returns_to_its_idle_level(server):
     data = npy_bytes(demo_room(80_000))
-    assert predict(server, "warm.npy", data, resolution="64").status_code == 200
+    assert predict(server, "warm.npy", data).status_code == 200
     idle = server.rss_kb()
     for k in range(2):
-        assert predict(server, f"room{k}.npy", data, resolution="64").status_code == 200
+        assert predict(server, f"room{k}.npy", data).status_code == 200
     grown = server.rss_kb() - idle
     assert grown < 80_000, f"resident memory grew by {grown / 1000:.0f} MB over two rooms"
 

@@ -56,6 +56,9 @@ def test_upload_the_demo_room_and_see_its_objects(server, browser, tmp_path):
     assert wait_for_state(browser, ("idle",), 10) == "idle"
     browser.find_element(By.ID, "file").send_keys(str(scan))
     Select(browser.find_element(By.NAME, "resolution")).select_by_value("32")
+    error = browser.find_element(By.NAME, "mesh_error_mm")
+    error.clear()
+    error.send_keys("0")  # full meshes: simplifying them would only cost the test time
     # Another client's room first: the page shows its place in the queue, then its stage.
     httpx.post(server.url + "/api/jobs", data={"demo": "1", "resolution": "32", "full_meshes": "1"})
     browser.find_element(By.ID, "run").click()
