@@ -180,6 +180,10 @@ def simplify_part(vertices: np.ndarray, faces: np.ndarray, max_error: float,
             tried[reduction] = (np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)) if ok else None
         return tried[reduction]
 
+    # The mildest first: where even it strays (coarse grids, whose chamfered edges bound any
+    # reduction), no stronger one would pass and the bisection is spared.
+    if within(order[-1]) is None:
+        return vertices, faces
     lo, hi = 0, len(order)  # bisection: order[hi:] within the error
     while lo < hi:
         mid = (lo + hi) // 2

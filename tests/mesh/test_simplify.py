@@ -61,6 +61,23 @@ def test_small_parts_are_kept_whole():
     assert out[0] == parts[0] and out[1] < parts[1] / 3
 
 
+def test_a_bound_even_the_mildest_reduction_breaks_costs_one_try(monkeypatch):
+    """Where the mildest reduction strays already, the stronger ones are not tried: one call of
+    the library per part, and the part comes back whole."""
+    real = simplify_module.fast_simplification.simplify
+    reductions = []
+
+    def counted(points, triangles, target_reduction, **kwargs):
+        reductions.append(target_reduction)
+        return real(points, triangles, target_reduction=target_reduction, **kwargs)
+
+    monkeypatch.setattr(simplify_module.fast_simplification, "simplify", counted)
+    mesh = _solid()
+    vertices, faces = simplify(mesh.vertices, mesh.faces, 1e-6)
+    assert reductions == [min(simplify_module.REDUCTIONS)]
+    assert np.array_equal(faces, mesh.faces)
+
+
 def test_an_open_result_falls_back_to_the_input(monkeypatch):
     """A library result with a hole is refused at every reduction: the input comes back."""
     real = simplify_module.fast_simplification.simplify
