@@ -16,9 +16,10 @@ import numpy as np
 
 from rfdnet.api import DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, DetectedObject, check_mesh_error, load_model
 from rfdnet.commands.infer import format_objects, write_outputs
-from rfdnet.data.scene import save_scene
+from rfdnet.data.scene import Scene, save_scene
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
+from rfdnet.data.synth.sources import ObjectShape
 from rfdnet.detections import Detections
 from rfdnet.eval.ap import IOU_THRESHOLDS
 from rfdnet.eval.completion import evaluate_completion
@@ -32,6 +33,14 @@ DEMO_POINTS = 80_000  # a room scan as the paper's, subsampled by the model to i
 # The room is scored on every object above this score, as an evaluation would rank them; the low
 # tail below it only extends the precision-recall curve past where the table stops.
 SCORING_THRESHOLD = 0.05
+
+
+def demo_room(seed: int = DEMO_SEED) -> tuple[Scene, list[ObjectShape]]:
+    """The demo's synthetic room `seed`, procedural furniture, DEMO_POINTS points: -> (Scene, its
+    shapes), as generate_scene gives them."""
+    scene, shapes, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=DEMO_POINTS),
+                                      ProceduralSource())
+    return scene, shapes
 
 
 def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.PathLike | None = None,
@@ -48,8 +57,7 @@ def run_demo(out: str | os.PathLike, seed: int = DEMO_SEED, weights: str | os.Pa
     check_output_dir(out, force)
     max_error = check_mesh_error(mesh_error_mm)
     model = load_model(weights, device, precision)
-    scene, shapes, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=DEMO_POINTS),
-                                      ProceduralSource())
+    scene, shapes = demo_room(seed)
     built = time.perf_counter()
     ranked = model.predict(scene.points, resolution=resolution, score_threshold=min(score_threshold, SCORING_THRESHOLD),
                            mesh_error_mm=0.0)

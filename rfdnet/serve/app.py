@@ -46,7 +46,7 @@ from starlette.middleware.trustedhost import TrustedHostMiddleware
 from starlette.requests import ClientDisconnect
 
 from rfdnet.api import DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, Predictor, check_mesh_error
-from rfdnet.commands.demo import DEMO_POINTS, DEMO_SEED
+from rfdnet.commands.demo import DEMO_SEED, demo_room
 from rfdnet.commands.infer import write_outputs
 from rfdnet.data.io import read_points
 from rfdnet.errors import InputError, first_line
@@ -181,12 +181,7 @@ def _status_of(message: str) -> int:
 
 @functools.cache
 def _demo_points() -> np.ndarray:
-    from rfdnet.data.synth.dataset import SynthConfig, generate_scene
-    from rfdnet.data.synth.furniture import ProceduralSource
-
-    scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=DEMO_SEED, num_points=DEMO_POINTS),
-                                 ProceduralSource())
-    return scene.points
+    return demo_room(DEMO_SEED)[0].points
 
 
 def page_html() -> str:
