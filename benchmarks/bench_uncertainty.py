@@ -42,6 +42,7 @@ from rfdnet.eval.matching import GroundTruth, matched_reconstructions
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.fileio import write_text
 from rfdnet.model.precision import cpu_description
+from rfdnet.model.shape import kl_per_dimension
 from rfdnet.pipeline import at_resolution, detect, mesh_levels, reconstruct_scene, shape_codes, shape_hypotheses
 
 RESOLUTION = 64
@@ -49,11 +50,6 @@ BAD_IOU = 0.5
 BOOTSTRAP = 2000
 KL_ACTIVE = 0.1  # nats: a dimension whose mean KL is above this carries information
 WIDE_SPREAD = 2.0
-
-
-def kl_per_dimension(mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
-    """KL(N(mean, std^2) || N(0, 1)) of each dimension: (..., L) -> (..., L)."""
-    return 0.5 * (mean**2 + torch.exp(2 * log_std) - 1.0) - log_std
 
 
 @torch.no_grad()

@@ -251,6 +251,11 @@ class OccupancyDecoder(nn.Module):
         return torch.mv(net, c["w_out"]).float() + self.fc_out.bias
 
 
+def kl_per_dimension(mean: Tensor, log_std: Tensor) -> Tensor:
+    """KL(N(mean, exp(log_std)^2) || N(0, 1)) of each latent dimension. (..., L), (..., L) -> (..., L)."""
+    return 0.5 * (mean.pow(2) + torch.exp(2 * log_std) - 1 - 2 * log_std)
+
+
 def kl_standard_normal(mean: Tensor, log_std: Tensor) -> Tensor:
     """KL(N(mean, exp(log_std)^2) || N(0, I)) per row. (B, L), (B, L) -> (B,)."""
-    return 0.5 * (mean.pow(2) + torch.exp(2 * log_std) - 1 - 2 * log_std).sum(dim=-1)
+    return kl_per_dimension(mean, log_std).sum(dim=-1)

@@ -1,11 +1,10 @@
-"""benchmarks/bench_uncertainty.py's statistics: AUROC, KL per dimension, paired bootstrap, class means."""
+"""benchmarks/bench_uncertainty.py's statistics: AUROC, paired bootstrap, class means."""
 
 import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -24,13 +23,6 @@ def test_auroc_counts_ordered_pairs_and_ties_half(bench):
     assert bench.auroc(signal, np.array([False, False, True, True])) == 0.0
     assert bench.auroc(np.ones(4), np.array([True, False, True, False])) == 0.5
     assert np.isnan(bench.auroc(signal, np.zeros(4, dtype=bool)))
-
-
-def test_kl_per_dimension_is_zero_at_the_prior_and_grows_away_from_it(bench):
-    zero = bench.kl_per_dimension(torch.zeros(3), torch.zeros(3))
-    torch.testing.assert_close(zero, torch.zeros(3))
-    kl = bench.kl_per_dimension(torch.tensor([1.0, 0.0]), torch.tensor([0.0, np.log(0.5)]))
-    torch.testing.assert_close(kl, torch.tensor([0.5, 0.5 * (0.25 - 1) - np.log(0.5)]))
 
 
 def test_paired_intervals_hold_their_values(bench):

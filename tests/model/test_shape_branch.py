@@ -1,3 +1,5 @@
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -5,7 +7,7 @@ import torch
 from rfdnet.geometry.transforms import canonical_to_scene
 from rfdnet.model.shape import (
     CBNBlock, ConditionalBatchNorm, Denoiser, LatentEncoder, OccupancyDecoder, SkipPropagationEncoder,
-    kl_standard_normal, masked_max,
+    kl_per_dimension, kl_standard_normal, masked_max,
 )
 from rfdnet.model.group_align import GroupAndAlign, objectness_dropout
 
@@ -153,6 +155,14 @@ def test_kl_is_zero_for_the_standard_normal_and_positive_otherwise():
     zeros = torch.zeros(2, 4)
     assert torch.allclose(kl_standard_normal(zeros, zeros), torch.zeros(2))
     assert (kl_standard_normal(torch.ones(2, 4), zeros) > 0).all()
+
+
+def test_kl_per_dimension_is_zero_at_the_prior_and_sums_to_the_row_kl():
+    torch.testing.assert_close(kl_per_dimension(torch.zeros(3), torch.zeros(3)), torch.zeros(3))
+    kl = kl_per_dimension(torch.tensor([1.0, 0.0]), torch.tensor([0.0, math.log(0.5)]))
+    torch.testing.assert_close(kl, torch.tensor([0.5, 0.5 * (0.25 - 1) - math.log(0.5)]))
+    mean, log_std = torch.randn(3, 5), torch.randn(3, 5)
+    torch.testing.assert_close(kl_per_dimension(mean, log_std).sum(-1), kl_standard_normal(mean, log_std))
 
 
 def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_learns_a_rotation(one_thread):
