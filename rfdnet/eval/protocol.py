@@ -58,13 +58,14 @@ class ScenePrediction:
     detections: every detection (per-class rows after 3D NMS, threshold 0, no meshes), boxes after
     the box refiner; meshed: the rows scoring >= MESH_SCORE_FLOOR through the whole pipeline (meshes,
     boxes after the mesh fit and the floor snap); detector_boxes: (D, 7) the detections' boxes as
-    the detector gave them, before the refiner.
+    the detector gave them, before the refiner; reference_voxel_size: the z-extent / 46 of the points
+    fed to the network, metres (the reference protocol's completion voxel).
     """
 
     detections: Detections
     meshed: Detections
     detector_boxes: np.ndarray
-    reference_voxel_size: float | None = None  # z-extent / 46 of the points fed to the network
+    reference_voxel_size: float
 
 
 # The test-time steps that move boxes, in order: detection mAP is read after each (detection_by_step).
@@ -171,9 +172,7 @@ def score_split(network: RfDNet, inference: InferenceConfig, data_root: str | os
         start = time.perf_counter()
         predicted = predict_scene(network, inference, scene, index, decoder_dtype)
         seconds = time.perf_counter() - start
-        voxel_size = COMPLETION_VOXEL_SIZE
-        if protocol == "reference":
-            voxel_size = predicted.reference_voxel_size or scene_voxel_size(scene.points)
+        voxel_size = predicted.reference_voxel_size if protocol == "reference" else COMPLETION_VOXEL_SIZE
         scores.append(score_scene(data_root, predicted.detections, predicted.meshed,
                                   GroundTruth.of_scene(data_root, scene), rng, predicted.detector_boxes, seconds,
                                   voxel_size))

@@ -81,7 +81,7 @@ def test_ground_truth_predictions_score_one(tmp_path, dataset, monkeypatch, caps
 
     def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
-        return ScenePrediction(truth, truth, truth.boxes)
+        return ScenePrediction(truth, truth, truth.boxes, scene_voxel_size(scene.points))
 
     monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights) == 0
@@ -112,7 +112,7 @@ def test_reference_protocol_voxelises_completion_by_each_scan_s_height(tmp_path,
 
     def predict(network, inference, scene, index, decoder_dtype):
         truth = next(truths)
-        return ScenePrediction(truth, truth, truth.boxes)  # no network input: the scan's own z-extent
+        return ScenePrediction(truth, truth, truth.boxes, scene_voxel_size(scene.points))  # the whole scan's
 
     monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)
     assert _evaluate(tmp_path, data, weights, "--protocol", "reference") == 0
@@ -140,7 +140,7 @@ def test_a_scene_s_meshes_are_dropped_once_it_is_scored(tmp_path, dataset, monke
         refs.extend(weakref.ref(m) for m in meshes)
         truth = Detections(s.boxes, s.box_classes.astype(np.int64), np.ones(s.num_objects), np.ones(s.num_objects),
                            np.arange(s.num_objects), meshes)
-        return ScenePrediction(truth, truth, truth.boxes)
+        return ScenePrediction(truth, truth, truth.boxes, scene_voxel_size(scene.points))
 
     refs = []
     monkeypatch.setattr("rfdnet.eval.protocol.predict_scene", predict)

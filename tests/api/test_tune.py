@@ -11,6 +11,7 @@ from rfdnet.api import load_model
 from rfdnet.cli import main
 from rfdnet.data.scene import load_scene, load_shape_mesh, scene_path
 from rfdnet.detections import Detections
+from rfdnet.eval.completion import scene_voxel_size
 from rfdnet.eval.protocol import ScenePrediction
 from rfdnet.eval.tuning import predicted_meshes
 from rfdnet.geometry.transforms import place_mesh
@@ -124,7 +125,7 @@ def test_score_distance_weighs_a_far_false_positive_down(tmp_path, dataset, monk
         meshed = Detections(np.vstack([truth.boxes, truth.boxes[:1]]), np.append(truth.classes, truth.classes[0]),
                             np.array([0.6, 0.6, 0.9]), np.array([0.6, 0.6, 0.9]), np.arange(3),
                             [*truth.meshes, ghost], np.array([0.01, 0.01, 0.5], np.float32))
-        return ScenePrediction(meshed, meshed, meshed.boxes)
+        return ScenePrediction(meshed, meshed, meshed.boxes, scene_voxel_size(scene.points))
 
     monkeypatch.setattr("rfdnet.eval.tuning.predict_scene", predict)
     out, written = tmp_path / "page.md", tmp_path / "tuned.safetensors"
