@@ -311,8 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="walls: furnished as people do (default); scatter: small rooms packed with objects "
                         "anywhere at any heading")
     p.add_argument("--randomize", action="store_true",
-                   help="draw shape proportions and warps and the camera's noise, range, height and views "
-                        "anew per room (training data that generalizes)")
+                   help="draw shape proportions and warps, the camera's noise, range, height and views, and "
+                        "how crowded the room is and how many objects leave the walls, anew per room "
+                        "(training data that generalizes)")
     p.add_argument("--sensor", choices=("walk", "tripod", "fused"), default="walk",
                    help="walk: a hand-held depth camera (default); tripod: a terrestrial laser scanner from 2-4 "
                         "stations; fused: ScanNet-like, the vertices of the walk's frames fused into a mesh")

@@ -28,7 +28,7 @@ from tqdm import tqdm
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.synth.fusion import FusedConfig, scan_fused
-from rfdnet.data.synth.randomize import RandomizeConfig, RandomizedSource, draw_scanner, randomize_rng
+from rfdnet.data.synth.randomize import RandomizeConfig, RandomizedSource, draw_room, draw_scanner, randomize_rng
 from rfdnet.data.synth.room import LAYOUT_RULES, RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
@@ -154,7 +154,8 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
     rng = scene_rng(config.seed, index)
     if config.randomize is not None:
         draws = randomize_rng(config.seed, index)
-        config = replace(config, scanner=draw_scanner(config.scanner, draws, config.randomize))
+        config = replace(config, scanner=draw_scanner(config.scanner, draws, config.randomize),
+                         room=draw_room(config.room, draws, config.randomize))
         source = RandomizedSource(source, draws, config.randomize)
     layout = generate_layout(source, rng, config.room)
     points, instances, views = scan_layout(layout, rng, config)
@@ -181,8 +182,11 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
         shape_ids=np.array([f"{sid}_{k:02d}" for k in range(len(kept))], dtype=str),
     )
     record = _layout_record(sid, layout, keep, counts, views)
-    if config.randomize is not None and config.sensor != "tripod":  # the tripod reads no walk camera
-        record["scanner"] = json.loads(json.dumps(asdict(config.scanner)))
+    if config.randomize is not None:
+        if config.sensor != "tripod":  # the tripod reads no walk camera
+            record["scanner"] = json.loads(json.dumps(asdict(config.scanner)))
+        record["room_rule"] = {"layout": config.room.layout, "loose": config.room.loose,
+                               "area_per_object": config.room.area_per_object}
     return scene, [o.shape for o in kept], record
 
 
@@ -354,6 +358,8 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
         del params["randomize"]
     if params["room"]["layout"] == "walls":
         del params["room"]["layout"]
+    if params["room"]["loose"] == 0.0:
+        del params["room"]["loose"]
     # The sensor and its settings, only for another than the walk; the walk's live in "scanner".
     for sensor in ("tripod", "fused"):
         if config.sensor != sensor:

@@ -1,10 +1,14 @@
 """Domain randomization: per-room draws of what a model must not come to depend on.
 
-A model trained on one generator learns its habits: the proportions of its furniture and the noise
-of its one camera. `rfdnet synth --randomize` varies both per room. Shapes are stretched per axis
+A model trained on one generator learns its habits: the proportions of its furniture, the noise
+of its one camera and where its rooms put things. `rfdnet synth --randomize` varies all three per
+room. Shapes are stretched per axis
 and warped (tapered and leaned) by a map of space that is one-to-one and keeps orientation, so a
 watertight mesh stays watertight and every occupancy label stays true after the same map; the
-walking camera's noise, outliers, range, height, pitch and number of views are drawn per room.
+walking camera's noise, outliers, range, height, pitch and number of views are drawn per room;
+so are how crowded a room is and how many of its floor objects leave their class's rule (a table
+or a cabinet anywhere, at any heading). The "scatter" rule (every object loose, small rooms packed
+full) stays a layout no randomized room is made by.
 
 The camera draws apply to the walk and to the fused sensor's frames; the tripod keeps its own.
 The draws come from their own stream, seeded by (seed, room), so a dataset without randomization
@@ -21,6 +25,7 @@ import trimesh.remesh
 
 from rfdnet.data.scene import ShapeSamples
 from rfdnet.geometry.transforms import QUERY_BOUND
+from rfdnet.data.synth.room import RoomConfig
 from rfdnet.data.synth.scanner import ScannerConfig
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 
@@ -43,6 +48,9 @@ class RandomizeConfig:
     eye_height: tuple[float, float] = (0.9, 1.8)          # the lower end of a 0.4 m band
     pitch_low: tuple[float, float] = (-55.0, -25.0)       # degrees; the upper end stays -10
     aimed: tuple[float, float] = (0.2, 0.9)
+    # The layout (RoomConfig under the "walls" rule); ranges, drawn per room
+    loose: tuple[float, float] = (0.0, 0.5)               # chance a floor object leaves its rule
+    area_per_object: tuple[float, float] = (1.5, 3.5)     # m^2 of floor per object (walls: 2.5)
 
 
 def randomize_rng(seed: int, index: int) -> np.random.Generator:
@@ -120,3 +128,12 @@ def draw_scanner(base: ScannerConfig, rng: np.random.Generator, config: Randomiz
         pitch=(float(rng.uniform(*config.pitch_low)), base.pitch[1]),
         aimed=float(rng.uniform(*config.aimed)),
     )
+
+
+def draw_room(base: RoomConfig, rng: np.random.Generator, config: RandomizeConfig) -> RoomConfig:
+    """A "walls" room for one room: `base` with its crowding and its share of loose objects drawn;
+    another rule is returned as it is."""
+    if base.layout != "walls":
+        return base
+    return replace(base, loose=float(rng.uniform(*config.loose)),
+                   area_per_object=float(rng.uniform(*config.area_per_object)))

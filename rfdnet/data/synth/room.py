@@ -50,6 +50,9 @@ class RoomConfig:
     # How objects are placed: "walls" as people furnish (backs to walls, chairs at tables, square
     # to the room); "scatter" anywhere at any heading, the rule of no room the model trained on.
     layout: str = "walls"
+    # Under "walls", the chance that a floor object ignores its class's rule and stands anywhere,
+    # square to the room or not (`rfdnet synth --randomize` draws it per room).
+    loose: float = 0.0
 
 
 # The rooms of each rule: "scatter" packs small rooms full of objects in the open and at odd angles.
@@ -492,6 +495,8 @@ def _scatter(placer: _Placer, source: ShapeSource, classes: list[int]) -> RoomLa
 def _floor_rule(placer: _Placer, cls: int, size: np.ndarray):
     """How people place an object of class `cls`: a pose proposer, and whether it backs onto a wall."""
     rng = placer.rng
+    if placer.config.loose > 0 and rng.random() < placer.config.loose:  # no draw at 0: rooms keep their bytes
+        return (lambda: placer.free_pose(aligned=0.5)), False
     if cls == TRASH_BIN:
         if rng.random() < 0.8:
             return (lambda: placer.against_wall(size, corner=rng.random() < 0.6)), True

@@ -1,4 +1,4 @@
-"""`rfdnet synth --randomize`: warped shapes keep true labels; cameras drawn per room; same bytes."""
+"""`rfdnet synth --randomize`: warped shapes keep true labels; cameras and rooms drawn per room; same bytes."""
 
 from dataclasses import replace
 
@@ -10,7 +10,8 @@ from rfdnet.cli import main
 from rfdnet.data.scene import read_meta
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
 from rfdnet.data.synth.furniture import ProceduralSource
-from rfdnet.data.synth.randomize import RandomizeConfig, deform_shape, draw_scanner, warp_points
+from rfdnet.data.synth.randomize import RandomizeConfig, deform_shape, draw_room, draw_scanner, warp_points
+from rfdnet.data.synth.room import LAYOUTS, RoomConfig, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig
 from tests.data.synth.test_dataset import _files
 from tests.data.synth.test_room import BoxSource
@@ -69,6 +70,32 @@ def test_cameras_are_drawn_within_their_ranges():
     assert len({c.views for c in cams}) > 10 and all(c.fov == base.fov for c in cams)
 
 
+def test_rooms_are_drawn_within_their_ranges_and_scatter_kept():
+    config = RandomizeConfig()
+    rooms = [draw_room(RoomConfig(), np.random.default_rng(s), config) for s in range(50)]
+    loose = np.array([r.loose for r in rooms])
+    crowd = np.array([r.area_per_object for r in rooms])
+    assert config.loose[0] <= loose.min() and loose.max() <= config.loose[1] and np.ptp(loose) > 0.3
+    assert config.area_per_object[0] <= crowd.min() and crowd.max() <= config.area_per_object[1]
+    assert draw_room(LAYOUTS["scatter"], np.random.default_rng(0), config) == LAYOUTS["scatter"]
+
+
+def test_loose_objects_leave_the_walls():
+    """With every object loose, fewer floor objects stand with their back to a wall than by the rule."""
+    def wall_backed(loose: float) -> float:
+        near = total = 0
+        for seed in range(6):
+            layout = generate_layout(BoxSource(), np.random.default_rng(seed), RoomConfig(loose=loose))
+            lo, hi = layout.room.bounds
+            for o in layout.labelled:
+                if o.support < 0:
+                    total += 1
+                    gap = min(*(o.box[:2] - lo), *(hi - o.box[:2])) - min(o.box[3:5]) / 2
+                    near += gap < 0.1
+        return near / total
+    assert wall_backed(1.0) < wall_backed(0.0) - 0.2
+
+
 def test_randomized_synth_same_bytes_and_recorded(tmp_path):
     config = replace(SMALL, randomize=RandomizeConfig())
     generate_dataset(tmp_path / "a", config, workers=1, source=BoxSource)
@@ -78,7 +105,7 @@ def test_randomized_synth_same_bytes_and_recorded(tmp_path):
     assert read_meta(tmp_path / "a")["params"]["randomize"]["taper"] == RandomizeConfig().taper
     assert "randomize" not in read_meta(tmp_path / "plain")["params"]
     layout = (tmp_path / "a" / "layouts" / "synth_00000.json").read_text()
-    assert '"scanner"' in layout and '"scanner"' not in (tmp_path / "plain" / "layouts" / "synth_00000.json").read_text()
+    assert '"room_rule"' in layout and '"scanner"' in layout and '"scanner"' not in (tmp_path / "plain" / "layouts" / "synth_00000.json").read_text()
     assert _files(tmp_path / "a")["scenes/synth_00000.npz"] != _files(tmp_path / "plain")["scenes/synth_00000.npz"]
 
 
