@@ -21,7 +21,7 @@ from rfdnet.detections import DetectedObject
 from rfdnet.errors import InputError
 from rfdnet.model.precision import decoder_dtype, resolve_precision
 from rfdnet.model.rfdnet import RfDNet
-from rfdnet.pipeline import at_resolution, reconstruct
+from rfdnet.pipeline import at_resolution, reconstruct, with_method
 from rfdnet.weights import DEFAULT_WEIGHTS, load_weights, read_metadata
 
 __all__ = ["DEFAULT_MESH_ERROR_MM", "DEFAULT_SCORE_THRESHOLD", "DetectedObject", "Predictor", "load_model", "predict", "resolve_device"]
@@ -89,7 +89,7 @@ class Predictor:
     def predict(self, points: np.ndarray, resolution: int | None = None,
                 score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None,
                 voxel_size: float | None = None, mesh_error_mm: float = 0.0,
-                shape_samples: int = 0) -> list[DetectedObject]:
+                shape_samples: int = 0, method: str = "weights") -> list[DetectedObject]:
         """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
@@ -102,13 +102,16 @@ class Predictor:
         marching cubes' full mesh, watertight (rfdnet.mesh.simplify); 0 (default): the full meshes.
         shape_samples: K >= 2 decodes K more shapes per object from the latent prior and gives each
         object `shape_uncertainty` (1 - their mean pairwise IoU) and `hypotheses` (the K meshes,
-        16^3); 0 (default): the z = 0 mesh only, as in the paper.
+        16^3); 0 (default): the z = 0 mesh only, as in the paper. method: "weights" (default), every
+        test-time step the weights file turns on; "paper", the paper's method: the detector's boxes
+        meshed at iso-level 0.5, with no box refiner, ΔR bound, mesh fit, floor snap or score
+        weighting (rfdnet.pipeline.with_method).
         """
         if not 0.0 <= score_threshold <= 1.0:
             raise InputError(f"score threshold must be in [0, 1], got {score_threshold}")
         if shape_samples < 0 or shape_samples == 1 or shape_samples != int(shape_samples):
             raise InputError(f"shape samples must be 0 (off) or an integer >= 2, got {shape_samples}")
-        inference = dataclasses.replace(at_resolution(self.inference, resolution),
+        inference = dataclasses.replace(with_method(at_resolution(self.inference, resolution), method),
                                         mesh_max_error=check_mesh_error(mesh_error_mm), shape_samples=int(shape_samples))
         if voxel_size is not None:
             inference = dataclasses.replace(inference, mesh_voxel_size=voxel_size)

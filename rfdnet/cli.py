@@ -63,6 +63,13 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
 
 
+def _add_method_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--method", choices=("weights", "paper"), default="weights",
+                   help="weights: every test-time step the weights file turns on (default); paper: the paper's "
+                        "method, without the box refiner, ΔR bound, per-class iso-levels, mesh fit, floor snap "
+                        "and score weighting")
+
+
 def _fractions(text: str) -> tuple[float, float, float]:
     try:
         parts = tuple(float(p) for p in text.split(","))
@@ -216,7 +223,7 @@ def _cmd_infer(args: argparse.Namespace) -> None:
     run_infer(args.input, args.out, weights=args.weights, resolution=args.resolution,
               score_threshold=args.score_threshold, up=args.up, scale=args.scale, device=args.device,
               force=args.force, precision=args.precision, voxel_size=args.voxel_size,
-              mesh_error_mm=_mesh_error_mm(args), shape_samples=args.shape_samples)
+              mesh_error_mm=_mesh_error_mm(args), shape_samples=args.shape_samples, method=args.method)
 
 
 def _cmd_serve(args: argparse.Namespace) -> None:
@@ -231,7 +238,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 
     evaluate_model(args.data, args.split, args.weights, out=args.out, resolution=args.resolution,
                    ap_mode=args.ap_mode, max_scenes=args.max_scenes, device=args.device, force=args.force,
-                   precision=args.precision, protocol=args.protocol)
+                   precision=args.precision, protocol=args.protocol, method=args.method)
 
 
 def _cmd_export_weights(args: argparse.Namespace) -> None:
@@ -384,6 +391,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="decode K more shapes per object from the latent prior; detections.json then gives each "
                         "object a shape_uncertainty (1 - their mean pairwise IoU) and the viewer shows them "
                         "(default 0: off)")
+    _add_method_arg(p)
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_infer)
 
@@ -409,6 +417,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", choices=("paper", "reference"), default="paper",
                    help="completion's voxel size only: paper = 4.7 cm, as the paper's text says (default); "
                         "reference = the z-extent / 46 of the points fed to the network, as the reference code")
+    _add_method_arg(p)
     p.add_argument("--max-scenes", type=_positive_int, default=None, help="evaluate the first N scenes only")
     p.add_argument("--force", action="store_true", help="overwrite an existing --out")
     p.set_defaults(func=_cmd_evaluate)

@@ -126,6 +126,9 @@ class InferenceConfig:
     # Not in the paper: each box corrected by the network's box refiner (when it has one) before
     # its points are encoded; False: the detector's boxes.
     refine_boxes: bool = True
+    # Not in the paper: ΔR soft-clipped at test as the network was trained (ShapeConfig.align_max_delta,
+    # a no-op where that is 0); False: unbounded, Eq. 1 as written.
+    clip_align_delta: bool = True
     mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
     mesh_upsampling_steps: int = 2
     mesh_threshold: float = 0.5

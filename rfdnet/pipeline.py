@@ -50,6 +50,29 @@ def at_resolution(inference: InferenceConfig, resolution: int | None) -> Inferen
     return dataclasses.replace(inference, mesh_upsampling_steps=allowed[resolution])
 
 
+# How much of the test-time pipeline runs: "weights", every step the weights file turns on; "paper",
+# the paper's method (§4 "Implementation"): the detector's boxes meshed at iso-level 0.5 where they are.
+METHODS = ("weights", "paper")
+
+
+def check_method(method: str) -> str:
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; use one of {', '.join(METHODS)}")
+    return method
+
+
+def with_method(inference: InferenceConfig, method: str) -> InferenceConfig:
+    """`inference` as `method` runs it: "weights" as it is; "paper" with every step the paper does
+    not have turned off (box refiner, unbounded ΔR, per-class and non-0.5 iso-levels, mesh fit, floor
+    snap, score weighting by mesh agreement). Output options (grid, detail, simplification,
+    shape samples) are kept."""
+    if check_method(method) == "weights":
+        return inference
+    return dataclasses.replace(inference, refine_boxes=False, clip_align_delta=False, mesh_threshold=0.5,
+                               mesh_class_thresholds=(), mesh_fit_iterations=0, floor_snap_distance=0.0,
+                               mesh_score_distance=0.0)
+
+
 @torch.no_grad()
 def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = True,
            score_threshold: float = 0.0) -> list[Detections]:
@@ -126,29 +149,31 @@ def shape_hypotheses(network: RfDNet, code: Tensor, levels: Tensor, num_samples:
 
 
 def shape_codes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], scene: int, proposals: np.ndarray,
-                refine_boxes: bool = True) -> tuple[np.ndarray, dict[str, Tensor]]:
+                refine_boxes: bool = True, clip_delta: bool = True) -> tuple[np.ndarray, dict[str, Tensor]]:
     """Some proposals of one scene through group & align and skip propagation (paper Eq. 1-2, §3.3).
 
     points: (B, N, 3 + F); outputs: the detector's on them; scene: which of the B; proposals: (P,)
     indices into its K proposals -> (their boxes (P, 7) float32, corrected by the box refiner when
     refine_boxes and the network has one; RfDNet.encode's dict for the boxes before correction).
+    clip_delta: ΔR bounded as the network was trained (RfDNet.encode).
     """
     index = torch.as_tensor(proposals, device=points.device)
     xyz = points[scene:scene + 1, :, :3]
     boxes = decode_boxes(outputs)[scene:scene + 1, index]
     features = outputs["proposal_features"][scene:scene + 1].transpose(1, 2)[:, index]
-    encoded = network.encode(xyz, boxes, features)
+    encoded = network.encode(xyz, boxes, features, clip_delta)
     if refine_boxes and network.box_refiner is not None:
         boxes = apply_refinement(boxes, network.refinement(xyz, boxes, features, encoded))
     return boxes[0].cpu().numpy(), encoded
 
 
 @torch.no_grad()
-def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], detections: list[Detections]
-                 ) -> list[Detections]:
+def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], detections: list[Detections],
+                 clip_delta: bool = True) -> list[Detections]:
     """detect()'s detections with the box refiner's boxes (as they are without a refiner).
 
-    points: (B, N, 3 + F); outputs: the detector's on them; detections: detect(outputs).
+    points: (B, N, 3 + F); outputs: the detector's on them; detections: detect(outputs);
+    clip_delta: as shape_codes'.
     """
     if network.box_refiner is None:
         return detections
@@ -156,7 +181,7 @@ def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], de
     for b, det in enumerate(detections):
         unique, inverse = np.unique(det.proposals, return_inverse=True)
         if len(unique):
-            boxes, _ = shape_codes(network, points, outputs, b, unique)
+            boxes, _ = shape_codes(network, points, outputs, b, unique, clip_delta=clip_delta)
             det = det.with_boxes(boxes[inverse])
         refined.append(det)
     return refined
@@ -243,7 +268,8 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
     if len(unique) == 0:
         return dataclasses.replace(det, meshes=[], mesh_distances=np.zeros(0, dtype=np.float32))
     with timer.stage("shape codes"):
-        boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes)
+        boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes,
+                                     inference.clip_align_delta)
         field = network.decoder_field(encoded["code"][0], decoder_dtype)
         # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
         levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)

@@ -18,6 +18,7 @@ from rfdnet.api import (DEFAULT_MESH_ERROR_MM, DEFAULT_SCORE_THRESHOLD, Detected
                         resolve_device)
 from rfdnet.data.io import read_points
 from rfdnet.fileio import atomic_output_dir, check_output_dir
+from rfdnet.pipeline import check_method
 from rfdnet.viz.export import write_detections_json, write_scene_glb
 from rfdnet.viz.render import render_prediction
 from rfdnet.viz.viewer import write_viewer
@@ -39,22 +40,25 @@ def run_infer(
     voxel_size: float | None = None,
     mesh_error_mm: float = DEFAULT_MESH_ERROR_MM,
     shape_samples: int = 0,
+    method: str = "weights",
 ) -> list[DetectedObject]:
     """Detect and reconstruct the objects of the scan at `input_path` into folder `out`.
 
     Everything a user can get wrong (output folder, device, scan file, weights) is checked before
     the network runs, and raises InputError. mesh_error_mm: as Predictor.predict's (0: full meshes);
     shape_samples: as Predictor.predict's (0: off), each object's `shape_uncertainty` in detections.json.
+    method: as Predictor.predict's ("paper": the paper's test-time steps only).
     -> the objects, by descending score.
     """
     start = time.perf_counter()
     check_output_dir(out, force)
     resolve_device(device)
     check_mesh_error(mesh_error_mm)
+    check_method(method)
     points = read_points(input_path, up=up, scale=scale)
     model = load_model(weights, device, precision)
     objects = model.predict(points, resolution=resolution, score_threshold=score_threshold, voxel_size=voxel_size,
-                            mesh_error_mm=mesh_error_mm, shape_samples=shape_samples)
+                            mesh_error_mm=mesh_error_mm, shape_samples=shape_samples, method=method)
     title = f"{Path(input_path).name}: {len(objects)} objects (detection score > {score_threshold:g})"
     write_outputs(out, force, str(input_path), points, objects, title)
     print(format_objects(objects))

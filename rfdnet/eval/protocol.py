@@ -109,7 +109,7 @@ def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, ind
     detections = detect(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)
     detector_boxes = detections[0].boxes
     if inference.refine_boxes:
-        detections = refine_boxes(network, points, outputs, detections)
+        detections = refine_boxes(network, points, outputs, detections, inference.clip_align_delta)
     meshed = reconstruct(network, points, inference, per_class=True, score_threshold=MESH_SCORE_FLOOR,
                          outputs=outputs, decoder_dtype=decoder_dtype)
     return ScenePrediction(detections[0], meshed[0], detector_boxes, scene_voxel_size(points[0].cpu().numpy()))

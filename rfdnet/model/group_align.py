@@ -56,19 +56,20 @@ class GroupAndAlign(nn.Module):
         """Indices of the cluster points. points: (B, N, 3), centers: (B, K, 3) -> (B, K, M)."""
         return ball_query(points.detach(), centers.detach(), self.radius, self.num_points)
 
-    def correction(self, local: Tensor) -> tuple[Tensor, Tensor]:
+    def correction(self, local: Tensor, clip: bool = True) -> tuple[Tensor, Tensor]:
         """The learned (ΔR, Δc) of each cluster. local: (B, K, M, 3) cluster in its box's frame,
-        R^-1 (P - c) -> ΔR (B, K, 3, 3), Δc (B, K, 3) in the box frame."""
+        R^-1 (P - c) -> ΔR (B, K, 3, 3), Δc (B, K, 3) in the box frame. clip: apply max_delta
+        (False: ΔR unbounded whatever max_delta is, the paper's Eq. 1)."""
         b, k = local.shape[:2]
         feat = self.mlp1(local.reshape(b * k, -1, 3).transpose(1, 2)).amax(dim=2)
         adjust = self.mlp2(feat).reshape(b, k, 12)
         delta_rot = adjust[..., :9].unflatten(-1, (3, 3))
-        if self.max_delta > 0:
+        if clip and self.max_delta > 0:
             delta_rot = self.max_delta * torch.tanh(delta_rot / self.max_delta)
         return delta_rot, adjust[..., 9:]
 
-    def forward(self, points: Tensor, boxes: Tensor) -> tuple[Tensor, Tensor]:
-        """points: (B, N, 3) scene; boxes: (B, K, 7).
+    def forward(self, points: Tensor, boxes: Tensor, clip: bool = True) -> tuple[Tensor, Tensor]:
+        """points: (B, N, 3) scene; boxes: (B, K, 7); clip: as in `correction`.
 
         -> (aligned (B, K, M, 3) in the unit box frame, cluster indices (B, K, M) into points).
         """
@@ -78,7 +79,7 @@ class GroupAndAlign(nn.Module):
         centered = cluster - boxes[..., None, :3]
         local = torch.einsum("bkmi,bkij->bkmj", centered, rot)  # R^-1 (P - c), as row vectors
 
-        delta_rot, delta_center = self.correction(local)
+        delta_rot, delta_center = self.correction(local, clip)
         shifted = centered - torch.einsum("bkij,bkj->bki", rot, delta_center).unsqueeze(2)
         transform = rot.transpose(-1, -2) + delta_rot  # R^-1 + ΔR
         aligned = torch.einsum("bkij,bkmj->bkmi", transform, shifted)

@@ -79,14 +79,16 @@ class RfDNet(nn.Module):
     def shape_parameters(self) -> list[nn.Parameter]:
         return [p for m in self._shape_modules() for p in m.parameters()]
 
-    def encode(self, points: Tensor, boxes: Tensor, proposal_features: Tensor) -> dict[str, Tensor]:
+    def encode(self, points: Tensor, boxes: Tensor, proposal_features: Tensor,
+               clip_delta: bool = True) -> dict[str, Tensor]:
         """Group & align + skip propagation for chosen boxes.
 
-        points: (B, N, 3) scene; boxes: (B, P, 7); proposal_features: (B, P, D_p) ->
+        points: (B, N, 3) scene; boxes: (B, P, 7); proposal_features: (B, P, D_p); clip_delta:
+        ΔR bounded as trained (ShapeConfig.align_max_delta), False: unbounded ->
         aligned (B, P, M, 3), cluster_index (B, P, M), seg_logits (B, P, M, 2), code (B, P, D_s).
         """
         b, p = boxes.shape[:2]
-        aligned, cluster = self.group_align(points, boxes)
+        aligned, cluster = self.group_align(points, boxes, clip_delta)
         flat = aligned.reshape(b * p, -1, 3)
         seg_logits = self.denoiser(flat)
         foreground = seg_logits.argmax(-1) == 1

@@ -357,3 +357,45 @@ def load_model_of(tmp_path, z_weight: float):
     path = tmp_path / f"w-z{z_weight}.safetensors"
     save_weights(path, model)
     return load_model(path)
+
+
+def test_paper_method_turns_every_extra_off_and_keeps_output_options():
+    from rfdnet.pipeline import METHODS, with_method
+
+    shipped = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8,
+                              mesh_fit_iterations=15, mesh_score_distance=0.04, floor_snap_distance=0.1,
+                              mesh_voxel_size=0.02, mesh_max_error=0.005, shape_samples=4, mesh_upsampling_steps=1)
+    paper = with_method(shipped, "paper")
+    assert not paper.refine_boxes and not paper.clip_align_delta
+    assert paper.class_thresholds() == (0.5,) * 8
+    assert (paper.mesh_fit_iterations, paper.mesh_score_distance, paper.floor_snap_distance) == (0, 0.0, 0.0)
+    kept = ("mesh_resolution0", "mesh_upsampling_steps", "mesh_voxel_size", "mesh_max_error", "shape_samples")
+    assert all(getattr(paper, k) == getattr(shipped, k) for k in kept)
+    assert with_method(shipped, "weights") == shipped and METHODS == ("weights", "paper")
+    with pytest.raises(InputError, match="unknown method 'ours'"):
+        with_method(shipped, "ours")
+
+
+def test_predict_by_the_paper_s_method_equals_the_extras_switched_off(tmp_path, one_thread):
+    from rfdnet import load_model
+
+    scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
+    network = tiny_model()
+    network.config = dataclasses.replace(network.config, inference=dataclasses.replace(
+        network.config.inference, mesh_fit_iterations=3, floor_snap_distance=0.5, mesh_score_distance=0.05,
+        mesh_threshold=0.7))
+    save_weights(tmp_path / "w.safetensors", network)
+    model = load_model(tmp_path / "w.safetensors")
+    extras = model.predict(scene.points)
+    paper = model.predict(scene.points, method="paper")
+    network.config = dataclasses.replace(network.config, inference=dataclasses.replace(
+        network.config.inference, mesh_fit_iterations=0, floor_snap_distance=0.0, mesh_score_distance=0.0,
+        mesh_threshold=0.5))
+    save_weights(tmp_path / "plain.safetensors", network)
+    plain = load_model(tmp_path / "plain.safetensors").predict(scene.points)
+    assert [o.box.tolist() for o in paper] == [o.box.tolist() for o in plain]
+    assert [o.score for o in paper] == [o.score for o in plain]
+    # The extras moved boxes (snap, fit) and weighted scores: the two methods differ here.
+    assert [o.score for o in extras] != [o.score for o in paper]
+    with pytest.raises(InputError, match="unknown method"):
+        model.predict(scene.points, method="best")

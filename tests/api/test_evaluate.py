@@ -59,7 +59,9 @@ def test_evaluate_writes_every_metric(tmp_path, dataset, capsys, one_thread):
     assert "exists; pass --force" in capsys.readouterr().err
     assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force", "--precision", "bf16") == 0
     metrics = json.loads((tmp_path / "metrics.json").read_text())
-    assert metrics["counts"]["scenes"] == 1 and metrics["precision"] == "bf16"
+    assert metrics["counts"]["scenes"] == 1 and metrics["precision"] == "bf16" and metrics["method"] == "weights"
+    assert _evaluate(tmp_path, data, weights, "--max-scenes", "1", "--force", "--method", "paper") == 0
+    assert json.loads((tmp_path / "metrics.json").read_text())["method"] == "paper"
     assert metrics["mesh_thresholds"] == {"table": 0.5, "chair": 0.5, "bookshelf": 0.5, "sofa": 0.5,
                                           "trash_bin": 0.5, "cabinet": 0.5, "display": 0.5, "bathtub": 0.5}
     _check_layout(metrics)

@@ -170,8 +170,11 @@ def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_lear
     module = GroupAndAlign(radius=1.5, num_points=300, max_delta=0.5)
     with torch.no_grad():  # a regressor whose raw output is far beyond the bound
         module.mlp2[-1].bias.fill_(5.0)
-    delta_rot, _ = module.correction(torch.randn(1, 1, 300, 3))
+    local = torch.randn(1, 1, 300, 3)
+    delta_rot, _ = module.correction(local)
     assert delta_rot.abs().max() <= 0.5 and delta_rot.abs().min() > 0.49
+    unbounded, _ = module.correction(local, clip=False)  # the paper's Eq. 1, for --method paper
+    torch.testing.assert_close(unbounded, torch.full_like(unbounded, 5.0))
     with torch.no_grad():
         module.mlp2[-1].bias.zero_()
     before, after = _fit_known_rotation_and_offset(module)

@@ -1,0 +1,47 @@
+"""benchmarks/bench_extras.py's rows: from the paper's method to the weights' own settings, one extra
+at a time, covering every step that `--method paper` turns off."""
+
+import dataclasses
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+
+from rfdnet.config import InferenceConfig
+from rfdnet.pipeline import with_method
+
+ROOT = Path(__file__).resolve().parents[2]
+SHIPPED_LIKE = InferenceConfig(mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8, mesh_fit_iterations=15,
+                               mesh_score_distance=0.04, floor_snap_distance=0.1, mesh_upsampling_steps=1)
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_extras", ROOT / "benchmarks" / "bench_extras.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rows_go_from_the_paper_to_the_weights_one_extra_at_a_time(bench):
+    rows = bench.rows(SHIPPED_LIKE)
+    assert rows[0][2] == with_method(SHIPPED_LIKE, "paper") and rows[-1][2] == SHIPPED_LIKE
+    names = [f.name for f in dataclasses.fields(InferenceConfig)]
+    for (_, _, before), (_, _, after), (_, _, fields) in zip(rows, rows[1:], bench.EXTRAS):
+        changed = {n for n in names if getattr(before, n) != getattr(after, n)}
+        assert changed == set(fields)  # this row's extra and nothing else
+
+
+def test_every_step_the_paper_method_drops_has_a_row(bench):
+    paper = with_method(SHIPPED_LIKE, "paper")
+    dropped = {f.name for f in dataclasses.fields(InferenceConfig)
+               if getattr(paper, f.name) != getattr(SHIPPED_LIKE, f.name)}
+    assert dropped <= {f for _, _, fields in bench.EXTRAS for f in fields}
+
+
+def test_an_extra_left_out_of_the_rows_is_an_error(bench, monkeypatch):
+    monkeypatch.setattr(bench, "EXTRAS", [e for e in bench.EXTRAS if e[0] != "+ floor snap"])
+    with pytest.raises(AssertionError, match="do not rebuild"):
+        bench.rows(SHIPPED_LIKE)
