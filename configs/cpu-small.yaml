@@ -10,8 +10,11 @@ detector:
   fp_mlps: [[128, 128], [128, 128]]      # seeds are 128-d (paper 256)
   vote_mlp: [128, 128]
   num_proposals: 128                     # paper 256
+  fps: approximate                       # QuickFPS on the CPU (paper: exact)
 data:
   num_points: 20000                      # paper 80K
+  max_rotation_deg: 30.0                 # VoteNet's SUN RGB-D augmentation (reference: 45, no scaling)
+  scale_range: [0.9, 1.1]
 train:
   epochs: 120                            # paper 240; the synthetic train split is small and augmented
   lr_step_epochs: 50                     # paper 80: halve twice within the shorter schedule
@@ -22,10 +25,12 @@ train:
 # points, the proposals kept per scene (N_d), the training queries and the code size; half-width
 # encoder and decoder.
 shape:
+  align_to_unit_box: true                # ours: clusters in the unit box (paper: metres)
+  detach_boxes: true                     # ours: boxes a fixed frame for the shape branch (paper: not)
   num_proposals: 5                       # paper 10
   group_points: 512                      # paper 1024
   code_dim: 256                          # paper 512
-  encoder_hidden: 128                    # paper 256
+  encoder_hidden: 128                    # reference 512 (the paper's figure gives none)
   decoder_width: 128                     # paper 256
   num_queries: 1024                      # paper 2048 (half inside, half outside)
 # Test-time settings (training does not read them). Mesh iso-levels chosen on validation for earlier

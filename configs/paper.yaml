@@ -1,5 +1,7 @@
-# RfD-Net at the paper's sizes (Appendix A of the paper; VoteNet's ScanNet settings).
-# These are also the defaults of rfdnet.config, written out so a reader sees them in one place.
+# RfD-Net as published: the paper's sizes and method (Appendix A; VoteNet's ScanNet settings), and the
+# reference code's values where the paper gives none (augmentation, encoder width). These are also the
+# defaults of rfdnet.config, written out so a reader sees them in one place; each of our deviations
+# is a key here set to the paper's value.
 detector:
   num_input_features: 1          # height above the floor
   sa_centers: [2048, 1024, 512, 256]
@@ -21,9 +23,30 @@ detector:
   lambda_sem: 0.1                # lambda_l
   lambda_obj: 0.5
   nms_iou: 0.25
+  fps: exact                     # greedy farthest-point sampling (ours: approximate on the CPU)
 data:
   num_points: 80000              # N = 80K
   max_objects: 64
   augment: true
-  max_rotation_deg: 30.0
-  scale_range: [0.9, 1.1]
+  max_rotation_deg: 45.0         # the reference's: flips, +-45 deg about z, no scaling
+  scale_range: [1.0, 1.0]
+shape:
+  num_proposals: 10              # N_d, objectness dropout
+  group_radius: 1.0              # r of group & align
+  group_points: 1024             # M_p
+  align_max_delta: 0.0           # ΔR unbounded (ours: a soft clip)
+  align_to_unit_box: false       # Eq. 1: the cluster stays in metres (ours: the unit box)
+  detach_boxes: false            # the shape loss reaches the boxes too (ours: detached)
+  code_dim: 512                  # D_s
+  encoder_hidden: 512            # the reference's ResnetPointnet width
+  latent_dim: 32                 # L
+  decoder_width: 256
+  decoder_blocks: 5
+  num_queries: 2048              # 1024 inside + 1024 outside
+  lambda_seg: 100.0
+  lambda_shape: 0.005            # λ
+  box_refinement: false          # ours
+inference:                       # refine_boxes and clip_align_delta do nothing without a refiner or a ΔR bound
+  mesh_resolution0: 32           # MISE 32^3 -> 128^3
+  mesh_upsampling_steps: 2
+  mesh_threshold: 0.5

@@ -21,6 +21,9 @@ from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
 
 
+FPS_MODES = ("exact", "approximate")
+
+
 @dataclass
 class DetectorConfig:
     """VoteNet as RfD-Net uses it (paper §3.1, Appendix A.1 and A.4)."""
@@ -50,8 +53,14 @@ class DetectorConfig:
     lambda_sem: float = 0.1  # lambda_l
     lambda_obj: float = 0.5
     nms_iou: float = 0.25  # 3D NMS at test (Appendix A.2)
+    # Farthest-point sampling of the SA centres and the vote clusters: "exact", the greedy algorithm
+    # of PointNet++; "approximate", QuickFPS on the CPU (15-30x faster, coverage radius within ~1%;
+    # CUDA stays exact). Not in the paper: the approximation.
+    fps: str = "exact"
 
     def __post_init__(self) -> None:
+        if self.fps not in FPS_MODES:
+            raise InputError(f"detector: fps must be one of {', '.join(FPS_MODES)}, got {self.fps!r}")
         per_sa = {"sa_radii": self.sa_radii, "sa_samples": self.sa_samples, "sa_mlps": self.sa_mlps}
         if len(self.sa_centers) != 4 or any(len(v) != 4 for v in per_sa.values()):
             raise InputError("detector: sa_centers, sa_radii, sa_samples and sa_mlps need 4 entries each")
@@ -76,8 +85,10 @@ class DataConfig:
     num_points: int = 80_000  # N, points per scene fed to the detector
     max_objects: int = 64  # ground-truth boxes per scene, padded
     augment: bool = True  # training split only
-    max_rotation_deg: float = 30.0  # rotation about z drawn in +-30 deg; flips about YZ and XZ
-    scale_range: tuple[float, float] = (0.9, 1.1)  # global scale jitter
+    # The paper gives none; the reference code's: flips about YZ and XZ, rotation about z in +-45 deg,
+    # no scaling (configs/cpu-small.yaml keeps VoteNet's SUN RGB-D +-30 deg and 0.9-1.1).
+    max_rotation_deg: float = 45.0
+    scale_range: tuple[float, float] = (1.0, 1.0)  # global scale jitter
 
 
 @dataclass
@@ -92,9 +103,16 @@ class ShapeConfig:
     # Unbounded, ΔR grew to a norm of 14 against R^-1's 1.73 in our cpu-small runs, so that the points
     # no longer turned with the box (docs/experiments.md).
     align_max_delta: float = 0.0
+    # Not in the paper: the aligned cluster divided by its box's size into the unit cube (Eq. 1 and
+    # the reference leave it in metres); False: metres.
+    align_to_unit_box: bool = False
+    # Not in the paper: boxes reach group & align detached, so the shape loss trains the detector
+    # through the proposal features only; False: also through the boxes' centres and headings, as
+    # Eq. 1 and the reference's differentiable grouping do.
+    detach_boxes: bool = False
     denoiser_hidden: int = 128
     code_dim: int = 512  # D_s, the shape code of the skip-propagation encoder
-    encoder_hidden: int = 256
+    encoder_hidden: int = 512  # the reference's ResnetPointnet width (the paper's figure gives none)
     latent_dim: int = 32  # L; z = 0 at test
     latent_hidden: int = 128
     decoder_width: int = 256
@@ -303,6 +321,25 @@ def _upgrade(data: dict) -> dict:
     if moved:
         upgraded["inference"] = inference
     return upgraded
+
+
+# What the networks of weights files and checkpoints written before a key existed were built and
+# trained with, where that differs from the key's default (the paper's value).
+_STORED_BEFORE = {
+    "detector": {"fps": "approximate"},
+    "shape": {"align_to_unit_box": True, "detach_boxes": True},
+}
+
+
+def config_from_stored(data: Any) -> "RfDNetConfig":
+    """The RfDNetConfig a weights file or checkpoint stored (every key written out): keys it lacks
+    because they came later take the values its network was made with, not today's defaults."""
+    if isinstance(data, dict):
+        data = dict(data)
+        for section, before in _STORED_BEFORE.items():
+            if isinstance(data.get(section), dict):
+                data[section] = {**before, **data[section]}
+    return config_from_dict(RfDNetConfig, data)
 
 
 def config_from_dict(cls: type, data: Any, where: str = "") -> Any:

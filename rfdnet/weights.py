@@ -25,7 +25,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 from rfdnet.classes import NUM_CLASSES
-from rfdnet.config import InferenceConfig, RfDNetConfig, config_from_dict, config_to_dict
+from rfdnet.config import InferenceConfig, RfDNetConfig, config_from_stored, config_to_dict
 from rfdnet.errors import InputError, first_line
 from rfdnet.fileio import atomic_path
 from rfdnet.model.rfdnet import RfDNet
@@ -140,7 +140,7 @@ def load_weights(path: str | os.PathLike, device: str | torch.device = "cpu") ->
 def read_config(path: str | os.PathLike) -> RfDNetConfig:
     """The RfDNetConfig of a weights file, its inference section included."""
     try:
-        return config_from_dict(RfDNetConfig, read_metadata(path)["config"])
+        return config_from_stored(read_metadata(path)["config"])
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 

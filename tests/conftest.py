@@ -29,9 +29,9 @@ def one_thread():
 
 def tiny_detector(**fields) -> DetectorConfig:
     """A detector on 1024 points or so that fits a room or two of furniture in a few hundred CPU steps;
-    `fields` override its values."""
+    `fields` override its values. QuickFPS, as the CPU recipes train (the tests' fits were tuned on it)."""
     return DetectorConfig(**{
-        "sa_centers": (256, 128, 64, 32), "sa_samples": (16, 8, 8, 8),
+        "fps": "approximate", "sa_centers": (256, 128, 64, 32), "sa_samples": (16, 8, 8, 8),
         "sa_mlps": ((16, 16, 32), (32, 32, 64), (32, 32, 64), (32, 32, 64)), "fp_mlps": ((64, 64), (64, 64)),
         "vote_mlp": (64, 64), "num_proposals": 128, "aggregation_mlp": (32, 32, 32), "proposal_mlp": (32, 32),
         **fields,

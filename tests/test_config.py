@@ -121,3 +121,28 @@ def test_bad_config_raises_input_error(tmp_path, text, message):
     path.write_text(text)
     with pytest.raises(InputError, match=message):
         load_config(path)
+
+
+def test_stored_configs_without_the_paper_switches_keep_what_their_networks_were_made_with():
+    """Weights files and checkpoints written before fps, align_to_unit_box and detach_boxes existed
+    were built with QuickFPS, unit-box clusters and detached boxes; a YAML file that leaves the keys
+    out gets the paper's values."""
+    from rfdnet.config import config_from_stored
+
+    stored = config_to_dict(RfDNetConfig())
+    del stored["detector"]["fps"], stored["shape"]["align_to_unit_box"], stored["shape"]["detach_boxes"]
+    old = config_from_stored(stored)
+    assert (old.detector.fps, old.shape.align_to_unit_box, old.shape.detach_boxes) == ("approximate", True, True)
+    assert config_from_dict(RfDNetConfig, stored) == RfDNetConfig()
+    new = config_from_stored(config_to_dict(RfDNetConfig()))
+    assert (new.detector.fps, new.shape.align_to_unit_box, new.shape.detach_boxes) == ("exact", False, False)
+    with pytest.raises(InputError, match="fps must be one of exact, approximate"):
+        DetectorConfig(fps="quick")
+
+
+def test_cpu_small_keeps_the_settings_its_recipes_trained_with():
+    small = load_config("configs/cpu-small.yaml")
+    assert small.detector.fps == "approximate" and small.shape.align_to_unit_box and small.shape.detach_boxes
+    assert (small.data.max_rotation_deg, small.data.scale_range) == (30.0, (0.9, 1.1))
+    paper = load_config("configs/paper.yaml")
+    assert (paper.data.max_rotation_deg, paper.data.scale_range, paper.shape.encoder_hidden) == (45.0, (1.0, 1.0), 512)

@@ -33,9 +33,11 @@ class SetAbstraction(nn.Module):
     """FPS centres -> ball query -> group (xyz relative to the centre / radius, + features)
     -> shared MLP -> max pool over each ball."""
 
-    def __init__(self, in_channels: int, num_centers: int, radius: float, num_samples: int, mlp: Sequence[int]):
+    def __init__(self, in_channels: int, num_centers: int, radius: float, num_samples: int, mlp: Sequence[int],
+                 exact_fps: bool = True):
         super().__init__()
         self.num_centers, self.radius, self.num_samples = num_centers, radius, num_samples
+        self.exact_fps = exact_fps  # False: QuickFPS on the CPU (rfdnet.ops.sampling)
         self.mlp = shared_mlp(in_channels + 3, mlp, dim=2)
         self.out_channels = mlp[-1]
 
@@ -43,7 +45,7 @@ class SetAbstraction(nn.Module):
         """xyz: (B, N, 3), features: (B, C, N) or None
         -> centres (B, M, 3), features (B, C', M), centre indices into xyz (B, M) int64."""
         xyz_t = xyz.transpose(1, 2).contiguous()
-        inds = furthest_point_sample(xyz.detach(), self.num_centers)
+        inds = furthest_point_sample(xyz.detach(), self.num_centers, exact=self.exact_fps)
         centers = gather_points(xyz_t, inds).transpose(1, 2).contiguous()
         neighbours = ball_query(xyz.detach(), centers.detach(), self.radius, self.num_samples)
         grouped = group_points(xyz_t, neighbours)  # (B, 3, M, k)
@@ -80,7 +82,7 @@ class PointNet2Backbone(nn.Module):
         super().__init__()
         layers, in_channels = [], config.num_input_features
         for centers, radius, samples, mlp in zip(config.sa_centers, config.sa_radii, config.sa_samples, config.sa_mlps):
-            layers.append(SetAbstraction(in_channels, centers, radius, samples, mlp))
+            layers.append(SetAbstraction(in_channels, centers, radius, samples, mlp, config.fps == "exact"))
             in_channels = mlp[-1]
         self.sa = nn.ModuleList(layers)
         sa_out = [layer.out_channels for layer in layers]

@@ -85,7 +85,7 @@ class VoteNetDetector(nn.Module):
         self.voting = VotingModule(seed_dim, config.vote_mlp)
         self.aggregation = SetAbstraction(
             seed_dim, config.num_proposals, config.aggregation_radius, config.aggregation_samples,
-            config.aggregation_mlp,
+            config.aggregation_mlp, config.fps == "exact",
         )
         self.head = ProposalHead(
             self.aggregation.out_channels, config.proposal_mlp, config.num_heading_bins, NUM_CLASSES, NUM_CLASSES

@@ -34,15 +34,16 @@ class GroupAndAlign(nn.Module):
     """Paper Eq. 1-2: cluster points around each proposal and move them into its canonical box.
 
     P~ = [R^-1(θ) + ΔR] · (P - (c + Δc)), with (ΔR, Δc) = MLP2(max_p MLP1(p)) learned without
-    supervision, then divided by the box size so the object fills the unit cube. Δc is predicted in
-    the box frame and rotated into the scene. The last layer starts at zero: at initialisation the
+    supervision, in metres (the paper), or with unit_box divided by the box size so the object
+    fills the unit cube (ours). Δc is predicted in the box frame and rotated into the scene. The last layer starts at zero: at initialisation the
     transform is exactly the box's. max_delta > 0 soft-clips every entry of ΔR to +-max_delta
     (m tanh(x / m), the identity near 0), so that ΔR stays a correction of R^-1 (0: unbounded).
     """
 
-    def __init__(self, radius: float = 1.0, num_points: int = 1024, hidden: int = 128, max_delta: float = 0.0):
+    def __init__(self, radius: float = 1.0, num_points: int = 1024, hidden: int = 128, max_delta: float = 0.0,
+                 unit_box: bool = False):
         super().__init__()
-        self.radius, self.num_points, self.max_delta = radius, num_points, max_delta
+        self.radius, self.num_points, self.max_delta, self.unit_box = radius, num_points, max_delta, unit_box
         self.mlp1 = nn.Sequential(
             nn.Conv1d(3, 64, 1), nn.BatchNorm1d(64), nn.ReLU(),
             nn.Conv1d(64, hidden, 1), nn.BatchNorm1d(hidden), nn.ReLU(),
@@ -71,7 +72,8 @@ class GroupAndAlign(nn.Module):
     def forward(self, points: Tensor, boxes: Tensor, clip: bool = True) -> tuple[Tensor, Tensor]:
         """points: (B, N, 3) scene; boxes: (B, K, 7); clip: as in `correction`.
 
-        -> (aligned (B, K, M, 3) in the unit box frame, cluster indices (B, K, M) into points).
+        -> (aligned (B, K, M, 3) in the box frame, metres or with unit_box the unit cube, cluster
+        indices (B, K, M) into points).
         """
         idx = self.group(points, boxes[..., :3])
         cluster = cluster_points(points, idx)
@@ -83,4 +85,6 @@ class GroupAndAlign(nn.Module):
         shifted = centered - torch.einsum("bkij,bkj->bki", rot, delta_center).unsqueeze(2)
         transform = rot.transpose(-1, -2) + delta_rot  # R^-1 + ΔR
         aligned = torch.einsum("bkij,bkmj->bkmi", transform, shifted)
-        return aligned / boxes[..., None, 3:6].clamp_min(1e-3), idx
+        if self.unit_box:
+            aligned = aligned / boxes[..., None, 3:6].clamp_min(1e-3)
+        return aligned, idx

@@ -38,7 +38,8 @@ class RfDNet(nn.Module):
         self.config = config
         sc = config.shape
         self.detector = VoteNetDetector(config.detector, mean_sizes)
-        self.group_align = GroupAndAlign(sc.group_radius, sc.group_points, sc.align_hidden, sc.align_max_delta)
+        self.group_align = GroupAndAlign(sc.group_radius, sc.group_points, sc.align_hidden, sc.align_max_delta,
+                                         sc.align_to_unit_box)
         self.denoiser = Denoiser(sc.denoiser_hidden)
         self.encoder = SkipPropagationEncoder(config.detector.aggregation_mlp[-1], sc.code_dim, sc.encoder_hidden)
         self.latent_encoder = LatentEncoder(sc.code_dim, sc.latent_dim, sc.latent_hidden)
@@ -132,8 +133,9 @@ class RfDNet(nn.Module):
         sc = self.config.shape
         objectness = F.softmax(out["objectness_logits"], dim=-1)[..., 1]
         keep = objectness_dropout(objectness.detach(), sc.num_proposals)
-        # Box parameters reach the shape branch as a fixed frame; (ΔR, Δc) learns the correction.
-        boxes = _take(decode_boxes(out), keep).detach()
+        boxes = _take(decode_boxes(out), keep)
+        if sc.detach_boxes:  # ours: a fixed frame for the shape branch; (ΔR, Δc) learns the correction
+            boxes = boxes.detach()
         features = _take(out["proposal_features"].transpose(1, 2), keep)
         enc = self.encode(points[..., :3], boxes, features)
 
@@ -162,8 +164,9 @@ class RfDNet(nn.Module):
                 latent_log_std=log_std.reshape(b, p, -1),
             )
         if self.box_refiner is not None:
-            target, heading_valid = refinement_targets(boxes, _take(targets["boxes"], assignment))
-            out.update(refinement=self.refinement(points[..., :3], boxes, features, enc), refinement_targets=target,
+            fixed = boxes.detach()  # the refiner's residuals are relative to the boxes as given
+            target, heading_valid = refinement_targets(fixed, _take(targets["boxes"], assignment))
+            out.update(refinement=self.refinement(points[..., :3], fixed, features, enc), refinement_targets=target,
                        refinement_heading_valid=heading_valid)
         return out
 

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from rfdnet.config import InferenceConfig, RfDNetConfig, config_from_dict
+from rfdnet.config import InferenceConfig, config_from_stored
 from rfdnet.errors import InputError, first_line
 from rfdnet.fileio import atomic_path
 from rfdnet.model.rfdnet import RfDNet
@@ -166,7 +166,7 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
         return list(read_metadata(checkpoint_path)["stages"])
     checkpoint = load_checkpoint(checkpoint_path)
     try:
-        config = config_from_dict(RfDNetConfig, checkpoint["config"])
+        config = config_from_stored(checkpoint["config"])
         stage = checkpoint["stage"]
         mean_sizes = np.asarray(checkpoint["mean_sizes"], dtype=np.float32)
         state = checkpoint["model"]

@@ -26,7 +26,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 from tqdm import tqdm
 
-from rfdnet.config import RfDNetConfig, TrainConfig, config_from_dict, config_to_dict, save_config
+from rfdnet.config import RfDNetConfig, TrainConfig, config_from_stored, config_to_dict, save_config
 from rfdnet.data.dataset import SceneDataset, collate, mean_sizes_from_split
 from rfdnet.data.scene import read_meta, read_split
 from rfdnet.detections import Detections
@@ -385,8 +385,8 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
 def _check_resumable(checkpoint: dict, config: RfDNetConfig, stage: Stage, run_dir: Path) -> None:
     if checkpoint["stage"] != stage.value:
         raise InputError(f"{run_dir}/last.pt is a {checkpoint['stage']} run; cannot resume it as {stage.value}")
-    # Read the stored config through the dataclasses: fields added since keep their defaults.
-    stored = config_to_dict(config_from_dict(RfDNetConfig, checkpoint["config"]))
+    # Read the stored config through the dataclasses: fields added since take what the run was made with.
+    stored = config_to_dict(config_from_stored(checkpoint["config"]))
     changed = [k for k in _differences(stored, config_to_dict(config)) if k not in RESUMABLE_CHANGES]
     if changed:
         raise InputError(

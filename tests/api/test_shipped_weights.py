@@ -4,7 +4,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rfdnet.config import RfDNetConfig, config_from_dict, load_config
+from rfdnet.config import config_from_stored, load_config
 from rfdnet.weights import DEFAULT_WEIGHTS, read_metadata
 
 
@@ -18,7 +18,7 @@ def test_the_shipped_weights_are_a_small_safetensors_file_with_a_model_card():
     # The network of configs/cpu-small.yaml, as its last stage's config sets it.
     recipe = Path(__file__).resolve().parents[2] / "recipes" / "rfdnet-synth"
     last_stage = load_config(recipe / "completion-mixed3000.yaml")
-    shipped = config_from_dict(RfDNetConfig, meta["config"])
+    shipped = config_from_stored(meta["config"])
     assert shipped.detector == last_stage.detector and shipped.shape == last_stage.shape
 
 

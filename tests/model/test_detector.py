@@ -185,3 +185,18 @@ def test_detector_overfits_two_scenes(root, one_thread):
     ground_truths = [{"boxes": np.asarray(boxes), "classes": np.asarray(classes)} for boxes, classes in SCENES.values()]
     result = evaluate_detections(predictions, ground_truths, iou_thresholds=(0.25, 0.5))
     assert result[0.5]["mAP"] > 0.9, result
+
+
+@pytest.mark.parametrize("fps", ["exact", "approximate"])
+def test_the_fps_setting_picks_the_sampler_of_every_set_abstraction(fps):
+    """fps "exact" samples the SA centres and vote clusters as the reference greedy FPS does."""
+    from rfdnet.ops import furthest_point_sample, furthest_point_sample_reference
+
+    detector = VoteNetDetector(tiny_detector(fps=fps), REFERENCE_MEAN_SIZES)
+    layers = [*detector.backbone.sa, detector.aggregation]
+    assert all(layer.exact_fps == (fps == "exact") for layer in layers)
+    xyz = torch.rand(1, 3000, 3)
+    _, _, inds = detector.backbone.sa[0](xyz, torch.rand(1, 1, 3000))
+    expected = (furthest_point_sample_reference if fps == "exact" else
+                lambda p, n: furthest_point_sample(p, n, exact=False))(xyz, 256)
+    assert torch.equal(inds, expected)

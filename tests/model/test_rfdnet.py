@@ -42,6 +42,28 @@ def test_shape_outputs_and_losses_are_well_formed(tmp_path, one_thread):
     assert all(p.grad is None for p in frozen.detector.parameters())
 
 
+@pytest.mark.parametrize("detach", [False, True])
+def test_the_shape_loss_reaches_the_boxes_unless_they_are_detached(tmp_path, one_thread, detach):
+    """Eq. 1 is differentiable in the box: the paper's shape branch trains the centre and heading
+    outputs too; detach_boxes (ours) leaves them to the box loss."""
+    tiny_room(tmp_path)
+    batch = collate([SceneDataset(tmp_path, "train", 2048, False, mean_sizes=REFERENCE_MEAN_SIZES, num_queries=256)[0]])
+    torch.manual_seed(0)
+    model = RfDNet(dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, detach_boxes=detach)),
+                   REFERENCE_MEAN_SIZES)
+    # The shape branch's logits of every kept proposal: the shape loss itself is masked to
+    # positives, of which an untrained detector has none.
+    out = model(batch["points"], batch)
+    (out["seg_logits"].square().sum() + out["occupancy_logits"].square().sum()).backward()
+    grad = model.detector.head.out.weight.grad  # the box head's last layer: only the boxes use it here
+    if detach:
+        assert grad is None or grad.abs().sum() == 0
+    else:
+        assert grad[2:5].abs().sum() > 0  # objectness 2, then the centre's 3 outputs
+    # The proposal features carry the shape loss into the detector either way (skip propagation).
+    assert model.detector.aggregation.mlp[0].weight.grad.abs().sum() > 0
+
+
 def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     """Boxes to mAP@0.5 > 0.9 and meshes that overlap the true shapes, from one scene, on a CPU.
 

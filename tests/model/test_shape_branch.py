@@ -25,12 +25,18 @@ def _object_scene(box: np.ndarray, seed: int = 0):
 def test_group_and_align_recovers_the_box_frame_at_initialisation():
     box = np.array([1.0, -2.0, 0.6, 0.8, 1.4, 1.2, 2.3])
     points, canonical = _object_scene(box)
-    module = GroupAndAlign(radius=1.2, num_points=512).eval()
+    module = GroupAndAlign(radius=1.2, num_points=512, unit_box=True).eval()
     aligned, idx = module(points, torch.tensor(box, dtype=torch.float32)[None, None])
     assert aligned.shape == (1, 1, 512, 3) and idx.shape == (1, 1, 512)
     own = idx[0, 0] < 300
     assert own.all(), "background points 5 m away must not be grouped"
     torch.testing.assert_close(aligned[0, 0], canonical[idx[0, 0]], atol=1e-5, rtol=0)
+    # The paper's Eq. 1 leaves the cluster in metres: the same frame, times the box's size.
+    module.unit_box = False
+    metric, same = module(points, torch.tensor(box, dtype=torch.float32)[None, None])
+    assert torch.equal(same, idx)
+    torch.testing.assert_close(metric[0, 0], canonical[idx[0, 0]] * torch.tensor(box[3:6], dtype=torch.float32),
+                               atol=1e-5, rtol=0)
 
 
 def _fit_known_rotation_and_offset(module: GroupAndAlign) -> tuple[float, float]:
@@ -58,7 +64,7 @@ def _fit_known_rotation_and_offset(module: GroupAndAlign) -> tuple[float, float]
 def test_group_and_align_learns_a_known_rotation_and_offset(one_thread):
     torch.manual_seed(0)
     # The learned (ΔR, Δc) must absorb the detector's error.
-    before, after = _fit_known_rotation_and_offset(GroupAndAlign(radius=1.5, num_points=300))
+    before, after = _fit_known_rotation_and_offset(GroupAndAlign(radius=1.5, num_points=300, unit_box=True))
     assert before > 0.05
     assert after < 0.2 * before
 
@@ -167,7 +173,7 @@ def test_kl_per_dimension_is_zero_at_the_prior_and_sums_to_the_row_kl():
 
 def test_a_bounded_group_and_align_keeps_delta_r_within_its_bound_and_still_learns_a_rotation(one_thread):
     torch.manual_seed(0)
-    module = GroupAndAlign(radius=1.5, num_points=300, max_delta=0.5)
+    module = GroupAndAlign(radius=1.5, num_points=300, max_delta=0.5, unit_box=True)
     with torch.no_grad():  # a regressor whose raw output is far beyond the bound
         module.mlp2[-1].bias.fill_(5.0)
     local = torch.randn(1, 1, 300, 3)
