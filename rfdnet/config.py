@@ -22,6 +22,7 @@ from rfdnet.fileio import write_text
 
 
 FPS_MODES = ("exact", "approximate")
+SKIP_PROPAGATION = ("full", "features", "points", "no_denoiser")  # the paper's Full, c1, c2, c3
 
 
 @dataclass
@@ -110,6 +111,11 @@ class ShapeConfig:
     # through the proposal features only; False: also through the boxes' centres and headings, as
     # Eq. 1 and the reference's differentiable grouping do.
     detach_boxes: bool = False
+    # What the shape code is made from (Table 7): "full", the denoised cluster points with the
+    # proposal feature on each (skip propagation); "features" (c1), the proposal feature alone;
+    # "points" (c2), the denoised points alone; "no_denoiser" (c3), every cluster point with the
+    # feature. c1 and c3 train no denoiser (no L_seg).
+    skip_propagation: str = "full"
     denoiser_hidden: int = 128
     code_dim: int = 512  # D_s, the shape code of the skip-propagation encoder
     encoder_hidden: int = 512  # the reference's ResnetPointnet width (the paper's figure gives none)
@@ -129,8 +135,16 @@ class ShapeConfig:
     refiner_lr: float = 1e-3
 
     def __post_init__(self) -> None:
+        if self.skip_propagation not in SKIP_PROPAGATION:
+            raise InputError(f"shape: skip_propagation must be one of {', '.join(SKIP_PROPAGATION)}, "
+                             f"got {self.skip_propagation!r}")
         if self.align_max_delta < 0.0:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
+
+    @property
+    def seg_weight(self) -> float:
+        """λ_seg of L_shape: 0 where the code does not use the denoiser's foreground (c1, c3)."""
+        return self.lambda_seg if self.skip_propagation in ("full", "points") else 0.0
 
 
 @dataclass

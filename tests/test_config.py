@@ -146,3 +146,9 @@ def test_cpu_small_keeps_the_settings_its_recipes_trained_with():
     assert (small.data.max_rotation_deg, small.data.scale_range) == (30.0, (0.9, 1.1))
     paper = load_config("configs/paper.yaml")
     assert (paper.data.max_rotation_deg, paper.data.scale_range, paper.shape.encoder_hidden) == (45.0, (1.0, 1.0), 512)
+
+
+def test_skip_propagation_takes_the_variants_of_table_7():
+    assert ShapeConfig().skip_propagation == "full" and ShapeConfig(skip_propagation="no_denoiser").seg_weight == 0.0
+    with pytest.raises(InputError, match="skip_propagation must be one of full, features, points, no_denoiser"):
+        ShapeConfig(skip_propagation="c1")

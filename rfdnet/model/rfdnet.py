@@ -92,8 +92,14 @@ class RfDNet(nn.Module):
         aligned, cluster = self.group_align(points, boxes, clip_delta)
         flat = aligned.reshape(b * p, -1, 3)
         seg_logits = self.denoiser(flat)
-        foreground = seg_logits.argmax(-1) == 1
-        code = self.encoder(flat, proposal_features.reshape(b * p, -1), foreground)
+        features = proposal_features.reshape(b * p, -1)
+        mode = self.config.shape.skip_propagation  # Table 7's variants: what the code is made from
+        foreground = None if mode in ("features", "no_denoiser") else seg_logits.argmax(-1) == 1
+        if mode == "features":  # c1: the same input at every point, so the code is a function of the feature
+            flat = torch.zeros_like(flat)
+        elif mode == "points":  # c2: no skip propagation, the shape loss stays out of the detector
+            features = torch.zeros_like(features)
+        code = self.encoder(flat, features, foreground)
         return {
             "aligned": aligned,
             "cluster_index": cluster,

@@ -164,7 +164,7 @@ def stage_loss(stage: Stage, outputs: dict[str, Tensor], batch: dict[str, Tensor
         box, terms = detection_loss(outputs, batch, config.detector)
         total = total + box
     if stage.has_shapes:
-        shape, shape_terms = shape_loss(outputs, config.shape.lambda_seg, config.shape.lambda_refine)
+        shape, shape_terms = shape_loss(outputs, config.shape.seg_weight, config.shape.lambda_refine)
         total = total + config.shape.lambda_shape * shape
         terms.update(shape_terms)
     terms["total"] = total.item()

@@ -64,6 +64,35 @@ def test_the_shape_loss_reaches_the_boxes_unless_they_are_detached(tmp_path, one
     assert model.detector.aggregation.mlp[0].weight.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("mode", ["full", "features", "points", "no_denoiser"])
+def test_skip_propagation_variants_make_the_code_from_what_table_7_says(mode, one_thread):
+    """Full: points and feature; c1 ("features"): the feature alone; c2 ("points"): the points alone;
+    c3 ("no_denoiser"): every point, whatever the denoiser says."""
+    torch.manual_seed(0)
+    model = RfDNet(dataclasses.replace(CONFIG, shape=dataclasses.replace(SHAPE, skip_propagation=mode)),
+                   REFERENCE_MEAN_SIZES).eval()
+    points = torch.rand(1, 600, 3) * 2 - 1
+    boxes = torch.tensor([[[0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.3]]])
+    features = torch.randn(1, 1, DETECTOR.aggregation_mlp[-1])
+
+    def code(points=points, features=features):
+        return model.encode(points, boxes, features)["code"]
+
+    with torch.no_grad():
+        base = code()
+        moved = code(points=points * 0.8)
+        other = code(features=torch.randn_like(features))
+        # A denoiser that calls the points with x > 0 (in the box frame) the object.
+        model.denoiser.forward = lambda p: torch.stack([-p[..., 0], p[..., 0]], dim=-1)
+        half = code()
+        model.denoiser.forward = lambda p: torch.stack([p[..., 0] - 9, 9 - p[..., 0]], dim=-1)  # all of them
+        whole = code()
+    assert torch.equal(base, moved) == (mode == "features")
+    assert torch.equal(base, other) == (mode == "points")
+    assert torch.equal(half, whole) == (mode in ("features", "no_denoiser"))
+    assert model.config.shape.seg_weight == (SHAPE.lambda_seg if mode in ("full", "points") else 0.0)
+
+
 def test_rfdnet_overfits_one_scene_boxes_and_shapes(tmp_path, one_thread):
     """Boxes to mAP@0.5 > 0.9 and meshes that overlap the true shapes, from one scene, on a CPU.
 
