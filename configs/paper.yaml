@@ -3,6 +3,7 @@
 # defaults of rfdnet.config, written out so a reader sees them in one place; each of our deviations
 # is a key here set to the paper's value.
 detector:
+  backbone: votenet             # Table 4: votenet, boxnet, mlcvnet or votenet_dgcnn
   num_input_features: 1          # height above the floor
   sa_centers: [2048, 1024, 512, 256]
   sa_radii: [0.2, 0.4, 0.8, 1.2]

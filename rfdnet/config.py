@@ -22,13 +22,21 @@ from rfdnet.fileio import write_text
 
 
 FPS_MODES = ("exact", "approximate")
+# The 3D proposal networks of Table 4 (rfdnet.model.detector): VoteNet, the paper's; BoxNet (VoteNet's
+# no-voting baseline); MLCVNet (VoteNet with its three context modules); VoteNet with edge
+# convolution over a dynamic graph of the votes (DGCNN).
+BACKBONES = ("votenet", "boxnet", "mlcvnet", "votenet_dgcnn")
 SKIP_PROPAGATION = ("full", "features", "points", "no_denoiser")  # the paper's Full, c1, c2, c3
 
 
 @dataclass
 class DetectorConfig:
-    """VoteNet as RfD-Net uses it (paper §3.1, Appendix A.1 and A.4)."""
+    """VoteNet as RfD-Net uses it (paper §3.1, Appendix A.1 and A.4).
 
+    backbone picks the proposal network of Table 4 (BACKBONES); the sizes below are shared.
+    """
+
+    backbone: str = "votenet"
     num_input_features: int = 1  # height above the floor, VoteNet's extra channel
     # PointNet++ backbone: 4 set abstraction layers, then 2 feature propagation layers up to SA2,
     # whose centres are the seeds (1024 x 256-d).
@@ -60,6 +68,8 @@ class DetectorConfig:
     fps: str = "exact"
 
     def __post_init__(self) -> None:
+        if self.backbone not in BACKBONES:
+            raise InputError(f"detector: backbone must be one of {', '.join(BACKBONES)}, got {self.backbone!r}")
         if self.fps not in FPS_MODES:
             raise InputError(f"detector: fps must be one of {', '.join(FPS_MODES)}, got {self.fps!r}")
         per_sa = {"sa_radii": self.sa_radii, "sa_samples": self.sa_samples, "sa_mlps": self.sa_mlps}

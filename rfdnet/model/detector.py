@@ -1,8 +1,13 @@
-"""VoteNet (Qi et al. 2019) as RfD-Net's 3D detector (paper §3.1, Appendix A.1).
+"""VoteNet (Qi et al. 2019) as RfD-Net's 3D detector (paper §3.1, Appendix A.1), and the other
+proposal networks of its Table 4.
 
 Seeds from the PointNet++ backbone vote for object centres; votes are clustered by FPS + ball
 query into N_p proposals with D_p-dim features F_p, from which MLP[128, 128, D_b] regresses the box
 parameters (D_b = 2 objectness + 3 centre + 2 NH heading + 4 NS size + NC classes = 69).
+DetectorConfig.backbone changes one step (rfdnet.model.context): "boxnet" clusters the seeds
+themselves (no voting, no vote loss); "mlcvnet" adds self-attention over the seeds before voting and
+over the clusters after, and a global scene context gate; "votenet_dgcnn" adds edge convolution over
+a dynamic graph of the votes before they are clustered.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ from rfdnet.classes import NUM_CLASSES
 from rfdnet.config import DetectorConfig
 from rfdnet.geometry.box_coder import decode_heading, decode_size
 from rfdnet.model.backbone import PointNet2Backbone, SetAbstraction, shared_mlp
+from rfdnet.model.context import EdgeConv, GlobalSceneContext, NonLocal
 
 MIN_BOX_SIZE = 0.01  # metres, the smallest box length decode_boxes returns
 
@@ -82,18 +88,27 @@ class VoteNetDetector(nn.Module):
         self.register_buffer("mean_sizes", torch.from_numpy(mean_sizes.copy()))
         self.backbone = PointNet2Backbone(config)
         seed_dim = self.backbone.out_channels
-        self.voting = VotingModule(seed_dim, config.vote_mlp)
+        kind = config.backbone
+        self.voting = None if kind == "boxnet" else VotingModule(seed_dim, config.vote_mlp)
+        self.seed_context = NonLocal(seed_dim) if kind == "mlcvnet" else None
+        self.vote_graph = EdgeConv(seed_dim) if kind == "votenet_dgcnn" else None
         self.aggregation = SetAbstraction(
             seed_dim, config.num_proposals, config.aggregation_radius, config.aggregation_samples,
             config.aggregation_mlp, config.fps == "exact",
         )
+        proposal_dim = self.aggregation.out_channels
+        if kind == "mlcvnet":
+            self.cluster_context = nn.Sequential(NonLocal(proposal_dim), NonLocal(proposal_dim))
+            self.scene_context = GlobalSceneContext(seed_dim, proposal_dim)
+        else:
+            self.cluster_context = self.scene_context = None
         self.head = ProposalHead(
-            self.aggregation.out_channels, config.proposal_mlp, config.num_heading_bins, NUM_CLASSES, NUM_CLASSES
+            proposal_dim, config.proposal_mlp, config.num_heading_bins, NUM_CLASSES, NUM_CLASSES
         )
 
     def forward(self, points: Tensor) -> dict[str, Tensor]:
         """points: (B, N, 3 + F) with F = config.num_input_features. Returns, with K proposals:
-        seed_xyz (B, S, 3), seed_inds (B, S), vote_xyz (B, S, 3), aggregated_xyz (B, K, 3),
+        seed_xyz (B, S, 3), seed_inds (B, S), vote_xyz (B, S, 3) (not for BoxNet), aggregated_xyz (B, K, 3),
         objectness_logits (B, K, 2), center (B, K, 3), heading_scores / heading_residuals (B, K, NH)
         (radians), size_scores (B, K, NS), size_residuals (B, K, NS, 3) (metres),
         sem_cls_scores (B, K, NC), proposal_features (B, D_p, K), and the normalised residuals
@@ -102,9 +117,20 @@ class VoteNetDetector(nn.Module):
         if points.shape[-1] != expected:
             raise ValueError(f"points must have {expected} channels (xyz + height), got {points.shape[-1]}")
         out = self.backbone(points)
-        vote_xyz, vote_features = self.voting(out["seed_xyz"], out["seed_features"])
-        aggregated_xyz, proposal_features, _ = self.aggregation(vote_xyz, vote_features)
-        out.update(vote_xyz=vote_xyz, aggregated_xyz=aggregated_xyz, proposal_features=proposal_features)
+        seed_xyz, seed_features = out["seed_xyz"], out["seed_features"]
+        if self.seed_context is not None:  # MLCVNet's patch-to-patch context
+            seed_features = self.seed_context(seed_features)
+        if self.voting is None:  # BoxNet: proposals from the seeds themselves
+            aggregated_xyz, proposal_features, _ = self.aggregation(seed_xyz, seed_features)
+        else:
+            vote_xyz, vote_features = self.voting(seed_xyz, seed_features)
+            if self.vote_graph is not None:
+                vote_features = self.vote_graph(vote_xyz, vote_features)
+            aggregated_xyz, proposal_features, _ = self.aggregation(vote_xyz, vote_features)
+            out["vote_xyz"] = vote_xyz
+        if self.cluster_context is not None:  # MLCVNet's object-to-object and global scene context
+            proposal_features = self.scene_context(seed_features, self.cluster_context(proposal_features))
+        out.update(aggregated_xyz=aggregated_xyz, proposal_features=proposal_features)
         out.update(self.head(proposal_features))
         nh = self.config.num_heading_bins
         out["center"] = aggregated_xyz + out.pop("center_offset")

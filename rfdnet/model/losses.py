@@ -30,7 +30,10 @@ def _smooth_l1(diff: Tensor) -> Tensor:
 
 
 def vote_loss(outputs: dict[str, Tensor], batch: dict[str, Tensor]) -> Tensor:
-    """L_v: L1 from each vote to its seed's object centre, over seeds on objects."""
+    """L_v: L1 from each vote to its seed's object centre, over seeds on objects; 0 without votes
+    (BoxNet)."""
+    if "vote_xyz" not in outputs:
+        return outputs["seed_xyz"].new_zeros(())
     inds = outputs["seed_inds"]
     offsets = batch["vote_label"].gather(1, inds.unsqueeze(-1).expand(-1, -1, 3))
     mask = batch["vote_label_mask"].gather(1, inds).float()
