@@ -114,8 +114,10 @@ class Training:
 TRAINING = {
     "shipped": Training("the shipped weights: procedural + both catalogues, walking camera, furnished rooms",
                         Factors(MIXED), home="mixed"),
-    "randomized": Training("the shipped weights trained on in rooms of `rfdnet synth --randomize` "
-                           "(recipes/generalize/joint-randomized.yaml)", Factors(MIXED), home="mixed"),
+    "randomized": Training("the shipped weights trained on in 576 rooms of `rfdnet synth --randomize` (shapes "
+                           "warped, the walking camera's noise, range, height and views, the room's crowding and "
+                           "up to half its objects off the walls at any heading, drawn per room; "
+                           "recipes/generalize/joint-randomized.yaml)", Factors(MIXED), home="mixed"),
 }
 
 

@@ -48,6 +48,7 @@ shape:
   lambda_shape: 0.005            # λ
   box_refinement: false          # ours
 inference:                       # refine_boxes and clip_align_delta do nothing without a refiner or a ΔR bound
+  min_box_points: 0              # the reference code drops boxes of fewer than 5 points (remove_empty_box)
   mesh_resolution0: 32           # MISE 32^3 -> 128^3
   mesh_upsampling_steps: 2
   mesh_threshold: 0.5

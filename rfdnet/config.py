@@ -168,6 +168,9 @@ class InferenceConfig:
     # Not in the paper: each box corrected by the network's box refiner (when it has one) before
     # its points are encoded; False: the detector's boxes.
     refine_boxes: bool = True
+    # The reference code's test time, not the paper's: proposals whose boxes hold fewer than this
+    # many of the input points are dropped before 3D NMS (its remove_empty_box: 5); 0: none dropped.
+    min_box_points: int = 0
     # Not in the paper: ΔR soft-clipped at test as the network was trained (ShapeConfig.align_max_delta,
     # a no-op where that is 0); False: unbounded, Eq. 1 as written.
     clip_align_delta: bool = True
@@ -207,6 +210,8 @@ class InferenceConfig:
         if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
             raise InputError(f"inference: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
                              f"got {len(self.mesh_class_thresholds)}")
+        if self.min_box_points < 0:
+            raise InputError(f"inference: min_box_points must be >= 0 (0: keep every box), got {self.min_box_points}")
         if self.mesh_fit_iterations < 0:
             raise InputError(f"inference: mesh_fit_iterations must be >= 0 (0: no fit), got {self.mesh_fit_iterations}")
         if not 0.0 <= self.mesh_score_distance < float("inf"):

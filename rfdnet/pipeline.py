@@ -24,6 +24,7 @@ from torch import Tensor
 from rfdnet.config import InferenceConfig
 from rfdnet.detections import Detections
 from rfdnet.errors import InputError
+from rfdnet.geometry.boxes import points_in_box
 from rfdnet.geometry.floor import floor_height, snap_to_floor
 from rfdnet.geometry.nms import nms_3d, per_class_proposals_with_sources
 from rfdnet.geometry.transforms import QUERY_BOUND, place_mesh
@@ -75,9 +76,12 @@ def with_method(inference: InferenceConfig, method: str) -> InferenceConfig:
 
 @torch.no_grad()
 def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = True,
-           score_threshold: float = 0.0) -> list[Detections]:
+           score_threshold: float = 0.0, points: Tensor | None = None, min_box_points: int = 0
+           ) -> list[Detections]:
     """The detector's proposals after 3D NMS, per scene, without meshes; rows whose score is above
-    `score_threshold`. detection_scores equal scores here.
+    `score_threshold`. detection_scores equal scores here. With min_box_points > 0, proposals
+    whose boxes hold fewer of `points` (B, N, 3 + F) than that are dropped first (the reference
+    code's remove_empty_box).
 
     per_class: VoteNet's evaluation setting (rfdnet.geometry.nms.per_class_proposals): every
     surviving proposal is a candidate of every class, scored objectness x class probability;
@@ -87,6 +91,13 @@ def detect(outputs: dict[str, Tensor], nms_iou: float = 0.25, per_class: bool = 
     boxes = decode_boxes(outputs).cpu().numpy()
     objectness = F.softmax(outputs["objectness_logits"], dim=-1)[..., 1].cpu().numpy()
     class_probs = F.softmax(outputs["sem_cls_scores"], dim=-1).cpu().numpy()
+    if min_box_points > 0:
+        if points is None:
+            raise ValueError("min_box_points needs the points")
+        xyz = points[..., :3].cpu().numpy()
+        for b in range(len(boxes)):
+            counts = np.array([points_in_box(xyz[b], box).sum() for box in boxes[b]])
+            objectness[b][counts < min_box_points] = 0.0  # scores 0: never above a threshold >= 0
     results = []
     for b in range(len(boxes)):
         if per_class:
@@ -254,7 +265,8 @@ def reconstruct(network: RfDNet, points: Tensor, inference: InferenceConfig, per
         with timer.stage("detector"):
             outputs = network.detector(points)
     with timer.stage("proposals and NMS"):
-        detections = detect(outputs, network.config.detector.nms_iou, per_class, score_threshold)
+        detections = detect(outputs, network.config.detector.nms_iou, per_class, score_threshold, points,
+                            inference.min_box_points)
     return [reconstruct_scene(network, points, outputs, b, det, inference, decoder_dtype, timer)
             for b, det in enumerate(detections)]
 

@@ -79,7 +79,7 @@ def test_configs_of_the_earlier_layout_load_with_their_test_time_keys_moved(tmp_
     old = config_to_dict(RfDNetConfig())
     inference = old.pop("inference")
     del inference["refine_boxes"], inference["mesh_voxel_size"], inference["mesh_max_error"]  # newer keys
-    del inference["shape_samples"], inference["clip_align_delta"]
+    del inference["shape_samples"], inference["clip_align_delta"], inference["min_box_points"]
     old["shape"] |= inference | {"mesh_threshold": 0.7, "mesh_fit_iterations": 12, "feature_dropout": 0.0}
     config = config_from_dict(RfDNetConfig, old)
     assert config.inference == InferenceConfig(mesh_threshold=0.7, mesh_fit_iterations=12)

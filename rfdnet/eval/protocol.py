@@ -106,7 +106,8 @@ def predict_scene(network: RfDNet, inference: InferenceConfig, scene: Scene, ind
     points = prepare_points(scene.points, network.config, seed=index).to(next(network.parameters()).device)
     with torch.no_grad():
         outputs = network.detector(points)
-    detections = detect(outputs, nms_iou=network.config.detector.nms_iou, per_class=True)
+    detections = detect(outputs, nms_iou=network.config.detector.nms_iou, per_class=True, points=points,
+                        min_box_points=inference.min_box_points)
     detector_boxes = detections[0].boxes
     if inference.refine_boxes:
         detections = refine_boxes(network, points, outputs, detections, inference.clip_align_delta)

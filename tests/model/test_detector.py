@@ -200,3 +200,26 @@ def test_the_fps_setting_picks_the_sampler_of_every_set_abstraction(fps):
     expected = (furthest_point_sample_reference if fps == "exact" else
                 lambda p, n: furthest_point_sample(p, n, exact=False))(xyz, 256)
     assert torch.equal(inds, expected)
+
+
+@pytest.mark.parametrize("per_class", [True, False])
+def test_min_box_points_drops_empty_boxes_before_nms_as_the_reference_does(per_class):
+    """Two confident chairs, one over 50 scan points and one over none: the reference's
+    remove_empty_box (min_box_points = 5) keeps the first only; 0 keeps both."""
+    k = 2
+    size_scores = torch.zeros(1, k, NUM_CLASSES)
+    size_scores[..., 1] = 5.0
+    sem = torch.zeros(1, k, NUM_CLASSES)
+    sem[..., 1] = 5.0
+    outputs = {
+        "center": torch.tensor([[[0.0, 0.0, 0.5], [3.0, 3.0, 0.5]]]), "heading_scores": torch.zeros(1, k, 12),
+        "heading_residuals": torch.zeros(1, k, 12), "size_scores": size_scores,
+        "size_residuals": torch.zeros(1, k, NUM_CLASSES, 3), "mean_sizes": torch.from_numpy(REFERENCE_MEAN_SIZES),
+        "objectness_logits": torch.tensor([[[-5.0, 5.0], [-5.0, 5.0]]]), "sem_cls_scores": sem,
+    }
+    points = torch.cat([torch.rand(1, 50, 3) * 0.2 + torch.tensor([-0.1, -0.1, 0.4]), torch.zeros(1, 50, 1)], dim=-1)
+    kept = detect(outputs, per_class=per_class, points=points, min_box_points=5)[0]
+    every = detect(outputs, per_class=per_class)[0]
+    assert set(every.proposals.tolist()) == {0, 1} and set(kept.proposals.tolist()) == {0}
+    with pytest.raises(ValueError, match="needs the points"):
+        detect(outputs, min_box_points=5)
