@@ -48,16 +48,22 @@ EXTRAS = [
     ("+ mesh fit", "trimmed ICP of each mesh to its object's points, moving its box", ("mesh_fit_iterations",)),
     ("+ floor snap", "box bottoms within reach of the scan's floor put on it", ("floor_snap_distance",)),
     ("+ score weighting", "scores times exp(-d / s), d the points-to-mesh distance", ("mesh_score_distance",)),
+    ("+ empty-box removal", "the reference code's: boxes over fewer than min_box_points points dropped before NMS",
+     ("min_box_points",)),
 ]
 
 
 def rows(weights: InferenceConfig) -> list[tuple[str, str, InferenceConfig]]:
-    """The paper's method, then each extra added to the previous row; the last row is `weights`."""
+    """The paper's method, then each extra the weights use added to the previous row (extras they
+    leave off get no row); the last row is `weights`."""
     current = with_method(weights, "paper")
-    out = [("paper", "`--method paper`: the paper's test-time steps only", current)]
+    out = [("paper", "`--method paper`: the paper's test-time steps only (ΔR unbounded even where the "
+            "network was trained with a bound)", current)]
     for name, what, fields in EXTRAS:
-        current = dataclasses.replace(current, **{f: getattr(weights, f) for f in fields})
-        out.append((name, what, current))
+        added = dataclasses.replace(current, **{f: getattr(weights, f) for f in fields})
+        if added != current:
+            current = added
+            out.append((name, what, current))
     if current != weights:
         raise AssertionError("the extras added one at a time do not rebuild the weights' own settings")
     return out

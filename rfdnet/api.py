@@ -142,6 +142,6 @@ def _shipped_model(device: str) -> Predictor:
 
 
 def predict(points: np.ndarray, resolution: int | None = None, score_threshold: float = DEFAULT_SCORE_THRESHOLD,
-            device: str = "cpu") -> list[DetectedObject]:
+            device: str = "cpu", method: str = "weights") -> list[DetectedObject]:
     """The shipped model on one scan in one call (loaded once per device): Predictor.predict."""
-    return _shipped_model(str(resolve_device(device))).predict(points, resolution, score_threshold)
+    return _shipped_model(str(resolve_device(device))).predict(points, resolution, score_threshold, method=method)

@@ -17,7 +17,7 @@ from pathlib import Path
 import torch
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.config import RfDNetConfig, config_from_dict
+from rfdnet.config import config_from_stored
 from rfdnet.data.dataset import prepare_points
 from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.errors import ArgumentParser, run_script
@@ -41,7 +41,7 @@ def main() -> None:
     args = parser.parse_args()
 
     checkpoint = load_checkpoint(args.checkpoint)
-    config = config_from_dict(RfDNetConfig, checkpoint["config"])
+    config = config_from_stored(checkpoint["config"])
     model = VoteNetDetector(config.detector, checkpoint["mean_sizes"].numpy())
     state = checkpoint["model"]
     if checkpoint["stage"] != "detection":  # a shape stage's checkpoint holds the whole RfD-Net

@@ -5,10 +5,13 @@
   (object-to-object context). MLCVNet's blocks are compact generalized non-local ones (CGNL, in
   four groups); this is the plain dot-product form.
 - GlobalSceneContext: MLCVNet's global scene context: the max-pooled seeds and clusters, with each
-  cluster's own feature, gate that cluster's feature (a sigmoid in (0, 1) per channel).
+  cluster's own feature, gate that cluster's feature (a sigmoid in (0, 1) per channel; MLCVNet's
+  is sigmoid(log|x|)). The shape branch reads the cluster features after the context (the box
+  head's input); the reference code hands it the ones before.
 - EdgeConv: DGCNN's edge convolution (Wang et al. 2019) over a k-nearest-neighbour graph: the first
   layer's graph joins votes near in space, the later ones votes near in feature space (the graph
-  is rebuilt from each layer's output: "dynamic"); its sum is added to the vote features.
+  is rebuilt from each layer's output: "dynamic"); its sum is added to the vote features. The
+  paper's text joins votes; the reference code runs its DGCNN on the clusters after aggregation.
 """
 
 from __future__ import annotations
@@ -87,9 +90,10 @@ class EdgeConv(nn.Module):
         x = torch.cat([xyz.transpose(1, 2), features], dim=1)
         graph = knn_graph(xyz.transpose(1, 2), self.k)
         outputs = []
-        for layer in self.layers:
+        for i, layer in enumerate(self.layers):
+            if i > 0:  # the dynamic graph: neighbours in the previous layer's feature space
+                graph = knn_graph(x, self.k)
             x = layer(edge_features(x, graph)).amax(dim=-1)  # (B, hidden, T)
             outputs.append(x)
-            graph = knn_graph(x, self.k)
         return features + self.out(torch.cat(outputs, dim=1))
 

@@ -97,7 +97,7 @@ class RfDNet(nn.Module):
         foreground = None if mode in ("features", "no_denoiser") else seg_logits.argmax(-1) == 1
         if mode == "features":  # c1: the same input at every point, so the code is a function of the feature
             flat = torch.zeros_like(flat)
-        elif mode == "points":  # c2: no skip propagation, the shape loss stays out of the detector
+        elif mode == "points":  # c2: no skip propagation (the shape loss reaches the detector only through live boxes)
             features = torch.zeros_like(features)
         code = self.encoder(flat, features, foreground)
         return {

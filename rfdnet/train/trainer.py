@@ -14,6 +14,7 @@ import math
 import os
 import random
 import shutil
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -106,13 +107,27 @@ def load_initial_weights(model: nn.Module, checkpoint: dict, path: Path) -> None
 
 def _load_init(path: Path) -> dict:
     """The weights a stage starts from: a training checkpoint, or a weights file (`.safetensors`,
-    e.g. the shipped model) as {"model": state dict, "mean_sizes", "stages"}."""
+    e.g. the shipped model) as {"model": state dict, "mean_sizes", "stages", "config"}."""
     if path.suffix != ".safetensors":
         checkpoint = load_checkpoint(path)
         return {**checkpoint, "stages": checkpoint_stages(checkpoint)}
     network = load_weights(path)
     return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu(),
-            "stages": read_metadata(path)["stages"]}
+            "stages": read_metadata(path)["stages"], "config": config_to_dict(network.config)}
+
+
+# Settings that change what a network computes without changing its weights' shapes: an --init
+# made with other values loads, and is then trained as another function.
+_SAME_SHAPES = {"detector": ("backbone", "fps"), "shape": ("align_to_unit_box", "detach_boxes", "skip_propagation")}
+
+
+def init_differences(initial: dict, config: RfDNetConfig) -> list[str]:
+    """The _SAME_SHAPES keys whose values differ between an --init's stored config and `config`."""
+    if "config" not in initial:
+        return []
+    stored = config_from_stored(initial["config"])
+    return [f"{section}.{key}" for section, keys in _SAME_SHAPES.items() for key in keys
+            if getattr(getattr(stored, section), key) != getattr(getattr(config, section), key)]
 
 
 def _holds_detector_only(state: dict) -> bool:
@@ -293,6 +308,9 @@ def _fit(config: RfDNetConfig, stage: Stage, data_root: Path, run_dir: Path, ctx
         held_stages = checkpoint.get("stages")
     elif init is not None:
         initial = _load_init(init)
+        if changed := init_differences(initial, config):
+            print(f"rfdnet train: {init} was made with other {', '.join(changed)} than this config; "
+                  "its weights start a network that computes otherwise", file=sys.stderr)
         if init_detector is not None:
             initial = _replace_detector(initial, _load_init(init_detector), init_detector)
         mean_sizes = initial["mean_sizes"].numpy()  # the detector's size clusters come with it

@@ -364,9 +364,10 @@ def test_paper_method_turns_every_extra_off_and_keeps_output_options():
 
     shipped = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8,
                               mesh_fit_iterations=15, mesh_score_distance=0.04, floor_snap_distance=0.1,
-                              mesh_voxel_size=0.02, mesh_max_error=0.005, shape_samples=4, mesh_upsampling_steps=1)
+                              mesh_voxel_size=0.02, mesh_max_error=0.005, shape_samples=4, mesh_upsampling_steps=1,
+                              min_box_points=5)
     paper = with_method(shipped, "paper")
-    assert not paper.refine_boxes and not paper.clip_align_delta
+    assert not paper.refine_boxes and not paper.clip_align_delta and paper.min_box_points == 0
     assert paper.class_thresholds() == (0.5,) * 8
     assert (paper.mesh_fit_iterations, paper.mesh_score_distance, paper.floor_snap_distance) == (0, 0.0, 0.0)
     kept = ("mesh_resolution0", "mesh_upsampling_steps", "mesh_voxel_size", "mesh_max_error", "shape_samples")
@@ -380,7 +381,14 @@ def test_predict_by_the_paper_s_method_equals_the_extras_switched_off(tmp_path, 
     from rfdnet import load_model
 
     scene = write_dataset(tmp_path / "data", num_scenes=1)[0]
-    network = tiny_model()
+    # A network with a box refiner and a ΔR bound, both of them moving what it predicts.
+    torch.manual_seed(0)
+    shaped = dataclasses.replace(TINY, shape=dataclasses.replace(TINY.shape, box_refinement=True, align_max_delta=0.01))
+    network = RfDNet(shaped, REFERENCE_MEAN_SIZES).eval()
+    network.load_state_dict({**network.state_dict(), **tiny_model().state_dict()})
+    with torch.no_grad():
+        network.group_align.mlp2[-1].bias.fill_(0.5)  # a ΔR far beyond its bound
+        network.box_refiner.head[-1].bias[:3].fill_(0.2)  # every box moved by the refiner
     network.config = dataclasses.replace(network.config, inference=dataclasses.replace(
         network.config.inference, mesh_fit_iterations=3, floor_snap_distance=0.5, mesh_score_distance=0.05,
         mesh_threshold=0.7))
@@ -390,12 +398,24 @@ def test_predict_by_the_paper_s_method_equals_the_extras_switched_off(tmp_path, 
     paper = model.predict(scene.points, method="paper")
     network.config = dataclasses.replace(network.config, inference=dataclasses.replace(
         network.config.inference, mesh_fit_iterations=0, floor_snap_distance=0.0, mesh_score_distance=0.0,
-        mesh_threshold=0.5))
+        mesh_threshold=0.5, refine_boxes=False, clip_align_delta=False))
     save_weights(tmp_path / "plain.safetensors", network)
     plain = load_model(tmp_path / "plain.safetensors").predict(scene.points)
     assert [o.box.tolist() for o in paper] == [o.box.tolist() for o in plain]
     assert [o.score for o in paper] == [o.score for o in plain]
-    # The extras moved boxes (snap, fit) and weighted scores: the two methods differ here.
+    assert [len(o.mesh.faces) for o in paper] == [len(o.mesh.faces) for o in plain]
+    # The extras moved boxes (refiner, snap, fit) and weighted scores: the two methods differ here.
     assert [o.score for o in extras] != [o.score for o in paper]
+    assert not np.allclose([o.box for o in extras], [o.box for o in paper])
     with pytest.raises(InputError, match="unknown method"):
         model.predict(scene.points, method="best")
+    # The bound reaches the shape codes (the full-cube decoder above meshes every code alike).
+    from rfdnet.data.dataset import prepare_points
+    from rfdnet.pipeline import shape_codes
+
+    batch = prepare_points(scene.points, network.config)
+    with torch.no_grad():
+        outputs = network.detector(batch)
+    bounded, unbounded = (shape_codes(network, batch, outputs, 0, np.arange(2), False, clip)[1]["code"]
+                          for clip in (True, False))
+    assert not torch.allclose(bounded, unbounded)

@@ -89,7 +89,11 @@ def test_rfdnet_takes_every_backbone_and_the_shape_loss_reaches_it(backbone, one
     features = outputs["proposal_features"].transpose(1, 2)[:, :3]
     boxes = torch.tensor([[[0.5, 0.5, 0.5, 0.4, 0.4, 0.4, 0.0]] * 3])
     model.encode(points[..., :3], boxes, features)["code"].square().sum().backward()
-    assert model.detector.aggregation.mlp[0].weight.grad.abs().sum() > 0
+    # The backbone's own module is upstream of the features (its zeroed last norm gets a gradient).
+    detector = model.detector
+    own = {"boxnet": lambda: detector.backbone.fp2.mlp[0].weight, "mlcvnet": lambda: detector.scene_context.gate.weight,
+           "votenet_dgcnn": lambda: detector.vote_graph.out[1].weight}[backbone]()
+    assert own.grad is not None and own.grad.abs().sum() > 0
 
 
 def test_non_local_attends_over_the_whole_set_and_starts_as_the_identity():

@@ -54,6 +54,10 @@ class RoomConfig:
     # square to the room or not (`rfdnet synth --randomize` draws it per room).
     loose: float = 0.0
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.loose <= 1.0:
+            raise ValueError(f"loose is a chance in [0, 1], got {self.loose}")
+
 
 # The rooms of each rule: "scatter" packs small rooms full of objects in the open and at odd angles.
 LAYOUTS: dict[str, RoomConfig] = {

@@ -78,6 +78,8 @@ def test_rooms_are_drawn_within_their_ranges_and_scatter_kept():
     assert config.loose[0] <= loose.min() and loose.max() <= config.loose[1] and np.ptp(loose) > 0.3
     assert config.area_per_object[0] <= crowd.min() and crowd.max() <= config.area_per_object[1]
     assert draw_room(LAYOUTS["scatter"], np.random.default_rng(0), config) == LAYOUTS["scatter"]
+    with pytest.raises(ValueError, match="loose is a chance"):
+        RoomConfig(loose=1.5)
 
 
 def test_loose_objects_leave_the_walls():
