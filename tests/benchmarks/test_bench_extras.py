@@ -2,27 +2,21 @@
 at a time, covering every step that `--method paper` turns off."""
 
 import dataclasses
-import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 
 from rfdnet.config import InferenceConfig
 from rfdnet.pipeline import with_method
+from tests.benchmarks.conftest import load_benchmark
 
-ROOT = Path(__file__).resolve().parents[2]
-SHIPPED_LIKE = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8, mesh_fit_iterations=15,
-                               mesh_score_distance=0.04, floor_snap_distance=0.1, mesh_upsampling_steps=1)
+SHIPPED_LIKE = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8,
+                               mesh_fit_iterations=15, mesh_score_distance=0.04, floor_snap_distance=0.1,
+                               mesh_upsampling_steps=1)
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_extras", ROOT / "benchmarks" / "bench_extras.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("bench_extras")
 
 
 def test_rows_go_from_the_paper_to_the_weights_one_extra_at_a_time(bench):

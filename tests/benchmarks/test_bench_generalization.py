@@ -1,6 +1,5 @@
 """benchmarks/bench_generalization.py's bookkeeping: which cells are unseen, and the goal table."""
 
-import importlib.util
 import re
 import subprocess
 import sys
@@ -8,16 +7,14 @@ from pathlib import Path
 
 import pytest
 
+from tests.benchmarks.conftest import load_benchmark
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_generalization", ROOT / "benchmarks" / "bench_generalization.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
+    return load_benchmark("bench_generalization")
 
 
 def test_unseen_axes_follow_the_factors(bench):
