@@ -4,7 +4,8 @@
         [--out docs/results/reliability.md]
 
 1. Watertight and right: `--shapes` procedural shapes (every class and the distractors in turn, each
-   also through `rfdnet synth --randomize`'s warp) and every shape of the CAD library `--lib`: a
+   also through `rfdnet synth --randomize`'s warp), the shape files `rfdnet synth` writes for
+   WRITTEN_SEEDS read back, and every shape of the CAD library `--lib`: a
    watertight, consistently wound mesh of positive volume; and on every LABEL_EVERY-th shape (every
    CAD one) its occupancy labels against a ray-parity test of its mesh (trimesh `contains`) on the
    samples more than BAND metres from its surface.
@@ -48,6 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BAND = 0.01  # metres: labels are checked on samples farther than this from the surface
 AGREEMENT = 0.995  # the share of those labels a shape must get right
 LABEL_EVERY = 10
+WRITTEN_SEEDS = (11, 4242, 90817)  # rfdnet synth seeds whose written shape files are read back
 
 
 def closed(mesh: trimesh.Trimesh) -> bool:
@@ -79,6 +81,19 @@ def survey_procedural(count: int, seed: int) -> dict:
             if name == "plain" and s.samples is not None and i % LABEL_EVERY == 0:
                 agreements.append(label_agreement(s.mesh, s.samples.points, s.samples.occupancies, s.size))
     return {"shapes": count, "failures": failures, "agreements": agreements}
+
+
+def survey_written(folder: Path, seeds: tuple[int, ...] = WRITTEN_SEEDS) -> dict:
+    """The shape meshes `rfdnet synth --scenes 6 --points 20000` writes for each seed, read back."""
+    failures, count = [], 0
+    for seed in seeds:
+        root = folder / f"written-{seed}"
+        generate_dataset(root, SynthConfig(num_scenes=6, seed=seed, num_points=20000), workers=1)
+        for path in sorted((root / "shapes").glob("*.ply")):
+            count += 1
+            if not closed(trimesh.load(path, force="mesh", process=False)):
+                failures.append(f"{path.stem} (seed {seed})")
+    return {"shapes": count, "seeds": seeds, "failures": failures}
 
 
 def survey_library(lib: str) -> dict:
@@ -144,7 +159,7 @@ def fuzz_readers(cases: int) -> dict:
     return bench_readers.fuzz_figures(result)
 
 
-def report(procedural: dict, library: dict, missing: dict, resume: dict, readers: dict, command: str,
+def report(procedural: dict, written: dict, library: dict, missing: dict, resume: dict, readers: dict, command: str,
            seconds: float) -> str:
     def agree(rows: list[float]) -> str:
         a = np.asarray(rows)
@@ -161,6 +176,8 @@ def report(procedural: dict, library: dict, missing: dict, resume: dict, readers
         f"| procedural shapes watertight | {procedural['shapes']} | {len(fails['plain'])} | not watertight, "
         "inconsistent winding or volume <= 0 |",
         f"| the same shapes warped by `--randomize` | {procedural['shapes']} | {len(fails['warped'])} | as above |",
+        f"| shape files `rfdnet synth --scenes 6 --points 20000` wrote (seeds "
+        f"{', '.join(map(str, written['seeds']))}), read back | {written['shapes']} | {len(written['failures'])} | as above |",
         f"| CAD library shapes watertight | {library['shapes']} | {len(library['failures'])} | as above |",
         f"| occupancy labels, procedural (every {LABEL_EVERY}th) | {len(procedural['agreements'])} | "
         f"{int((np.asarray(procedural['agreements']) < AGREEMENT).sum())} | under {AGREEMENT:.1%} of the labels "
@@ -180,7 +197,8 @@ def report(procedural: dict, library: dict, missing: dict, resume: dict, readers
         "## Details", "",
         f"- Label agreement, procedural: {agree(procedural['agreements'])}; CAD: {agree(library['agreements'])}.",
         f"- Not watertight: procedural {', '.join(fails['plain'][:10]) or 'none'}; warped "
-        f"{', '.join(fails['warped'][:10]) or 'none'}; CAD {', '.join(library['failures'][:10]) or 'none'}.",
+        f"{', '.join(fails['warped'][:10]) or 'none'}; written {', '.join(written['failures'][:10]) or 'none'}; "
+        f"CAD {', '.join(library['failures'][:10]) or 'none'}.",
         f"- CAD only without bathtubs: {missing['message'] or 'no error'} (files written: "
         f"{'yes' if missing['wrote_anything'] else 'none'}); mixed: procedural stand-ins for "
         f"{', '.join(missing['fallback']) or 'nothing'}.",
@@ -212,12 +230,15 @@ def main() -> None:
     library = survey_library(args.lib)
     print(f"library: {library['failures']}", flush=True)
     with tempfile.TemporaryDirectory() as folder:
+        written = survey_written(Path(folder))
+        print(f"written: {written['shapes']} shapes, {written['failures']}", flush=True)
         missing = missing_classes(args.lib, Path(folder))
         resume = killed_synth(Path(folder))
     print(f"missing: {missing}; resume: {resume}", flush=True)
     readers = fuzz_readers(args.cases)
     command = "python " + " ".join(["benchmarks/bench_reliability.py", *sys.argv[1:]])
-    publish(report(procedural, library, missing, resume, readers, command, time.perf_counter() - start), args.out)
+    page = report(procedural, written, library, missing, resume, readers, command, time.perf_counter() - start)
+    publish(page, args.out)
 
 
 if __name__ == "__main__":
