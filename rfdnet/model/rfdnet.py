@@ -1,8 +1,9 @@
 """RfD-Net: the detector, the spatial transformer and the shape generator as one network.
 
 Training (paper §3-4): the detector proposes boxes; objectness dropout keeps the top N_d; group &
-align moves their points into each box's unit frame (Eq. 1-2); skip propagation encodes them with
-the proposal features into shape codes; the probabilistic decoder predicts occupancy of the
+align moves their points into each box's frame (Eq. 1-2; in metres, or the unit box with
+ShapeConfig.align_to_unit_box); skip propagation encodes them with the proposal features into shape
+codes (or Table 7's variants, ShapeConfig.skip_propagation); the probabilistic decoder predicts occupancy of the
 assigned ground-truth shape's queries (L_shape, Eq. 3). Optionally (not in the paper,
 ShapeConfig.box_refinement) a box refiner regresses a residual of each box from its cluster's
 points. Test time (3D NMS in place of the dropout, z = 0, MISE, placement) is rfdnet.pipeline.
