@@ -5,7 +5,7 @@ Routes:
   plotly.js bundle: nothing is loaded from elsewhere.
 - `POST /api/predict` (contract): multipart form, the scan in field `file` and the options as form
   fields named like `rfdnet infer`'s flags (`up`, `scale`, `resolution`, `score_threshold`,
-  `voxel_size`, `mesh_error_mm`, `full_meshes`, `shape_samples`); the answer is `rfdnet infer`'s detections.json
+  `voxel_size`, `mesh_error_mm`, `full_meshes`, `shape_samples`, `method`); the answer is `rfdnet infer`'s detections.json
   (its `input` the uploaded file's name). Errors: `{"error": "..."}` with a 4xx status (400 bad
   input, 403 a request from another site's page, 413 too large, 422 a scan rfdnet cannot use, 429
   the queue full), 503 while the server stops, 500 a bug.
@@ -50,6 +50,7 @@ from rfdnet.commands.demo import DEMO_SEED, demo_room
 from rfdnet.commands.infer import write_outputs
 from rfdnet.data.io import read_points
 from rfdnet.errors import InputError, first_line
+from rfdnet.pipeline import METHODS
 from rfdnet.serve.jobs import DONE, FAILED, STOPPING, Job, JobQueue, QueueFull
 from rfdnet.viz.viewer import plotly_bundle, viewer_figure
 
@@ -57,7 +58,7 @@ DEFAULT_MAX_UPLOAD_MB = 200.0
 SCAN_SUFFIXES = (".ply", ".obj", ".off", ".npy", ".npz", ".xyz", ".txt", ".csv", ".pcd")
 RESULT_FILES = ("detections.json", "scene.glb", "meshes.zip", "viewer.html", "render.png")
 OPTION_FIELDS = ("up", "scale", "resolution", "score_threshold", "voxel_size", "mesh_error_mm", "full_meshes",
-                 "shape_samples")
+                 "shape_samples", "method")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1", "[::1]")
 MAX_SHAPE_SAMPLES = 16  # each costs an eighth of a 32^3 mesh per object: more would hold the queue
 _CHUNK = 1 << 20
@@ -74,6 +75,7 @@ class PredictOptions:
     voxel_size: float | None = None
     mesh_error_mm: float = DEFAULT_MESH_ERROR_MM
     shape_samples: int = 0
+    method: str = "weights"
 
     @classmethod
     def from_form(cls, form: Mapping[str, Any], extra: tuple[str, ...] = ()) -> "PredictOptions":
@@ -114,13 +116,16 @@ class PredictOptions:
         mesh_error = number("mesh_error_mm")
         if (text("full_meshes") or "").lower() in ("1", "true", "yes", "on"):
             mesh_error = 0.0
+        method = text("method") or "weights"
+        if method not in METHODS:
+            raise InputError(f"form field 'method': expected one of {', '.join(METHODS)}, got {method!r}")
         scale = number("scale")
         if scale is not None and not 0.0 < scale < float("inf"):
             raise InputError(f"form field 'scale': expected a number > 0 (0.001 for millimetres), got {scale}")
         options = cls(up=up, scale=scale, resolution=resolution,
                       score_threshold=DEFAULT_SCORE_THRESHOLD if threshold is None else threshold,
                       voxel_size=voxel_size, mesh_error_mm=DEFAULT_MESH_ERROR_MM if mesh_error is None else mesh_error,
-                      shape_samples=samples)
+                      shape_samples=samples, method=method)
         check_mesh_error(options.mesh_error_mm)
         return options
 
@@ -203,7 +208,7 @@ def run_prediction(model: Predictor, job: Job, scan: Path | None, name: str, opt
     job.stage = f"detecting and reconstructing ({len(points):,} points)"
     objects = model.predict(points, resolution=options.resolution, score_threshold=options.score_threshold,
                             voxel_size=options.voxel_size, mesh_error_mm=options.mesh_error_mm,
-                            shape_samples=options.shape_samples)
+                            shape_samples=options.shape_samples, method=options.method)
     job.stage = f"writing the files of {len(objects)} objects"
     title = f"{name}: {len(objects)} objects (detection score > {options.score_threshold:g})"
     write_outputs(job.result, False, name, points, objects, title)

@@ -148,6 +148,7 @@ BAD = [
     ("room.npy", None, {"colour": "red"}, 400, "unknown form field(s) colour"),
     ("room.npy", None, {"shape_samples": "1"}, 400, "form field 'shape_samples'"),
     ("room.npy", None, {"scale": "-1"}, 400, "form field 'scale': expected a number > 0"),
+    ("room.npy", None, {"method": "best"}, 400, "form field 'method': expected one of weights, paper"),
     ("room.npy", None, {"demo": "1"}, 400, "unknown form field(s) demo"),  # the API takes scans only
 ]
 

@@ -106,3 +106,10 @@ def test_a_full_queue_refuses_and_stopping_fails_the_waiting(tmp_path):
     assert running.state == DONE and not (tmp_path / "work").exists()
     with pytest.raises(RuntimeError, match="stopping"):
         queue.submit("late", tmp_path / "late", run)
+
+
+def test_the_method_field_reaches_the_options_as_infer_s_flag():
+    from rfdnet.serve.app import PredictOptions
+
+    assert PredictOptions.from_form({}).method == "weights"
+    assert PredictOptions.from_form({"method": "paper"}).method == "paper"
