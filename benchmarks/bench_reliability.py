@@ -42,7 +42,7 @@ from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
 from rfdnet.data.synth.furniture import make_distractor, make_furniture
 from rfdnet.data.synth.randomize import RandomizeConfig, deform_shape
 from rfdnet.errors import ArgumentParser, InputError, run_script
-from rfdnet.mesh.simplify import point_mesh_distance
+from rfdnet.mesh.simplify import is_closed, point_mesh_distance
 from rfdnet.model.precision import cpu_description
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +53,8 @@ WRITTEN_SEEDS = (11, 4242, 90817)  # rfdnet synth seeds whose written shape file
 
 
 def closed(mesh: trimesh.Trimesh) -> bool:
-    return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0)
+    """A solid's boundary (rfdnet.mesh.simplify.is_closed) enclosing a positive volume."""
+    return is_closed(mesh.vertices, mesh.faces) and mesh.volume > 0
 
 
 def label_agreement(mesh: trimesh.Trimesh, points: np.ndarray, occupancies: np.ndarray, size: np.ndarray) -> float:

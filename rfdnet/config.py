@@ -152,9 +152,14 @@ class ShapeConfig:
             raise InputError(f"shape: align_max_delta must be >= 0 (0: unbounded), got {self.align_max_delta}")
 
     @property
+    def uses_denoiser(self) -> bool:
+        """Whether the shape code pools the denoiser's foreground only (full, c2), not every point."""
+        return self.skip_propagation in ("full", "points")
+
+    @property
     def seg_weight(self) -> float:
         """λ_seg of L_shape: 0 where the code does not use the denoiser's foreground (c1, c3)."""
-        return self.lambda_seg if self.skip_propagation in ("full", "points") else 0.0
+        return self.lambda_seg if self.uses_denoiser else 0.0
 
 
 @dataclass

@@ -95,7 +95,7 @@ class RfDNet(nn.Module):
         seg_logits = self.denoiser(flat)
         features = proposal_features.reshape(b * p, -1)
         mode = self.config.shape.skip_propagation  # Table 7's variants: what the code is made from
-        foreground = None if mode in ("features", "no_denoiser") else seg_logits.argmax(-1) == 1
+        foreground = seg_logits.argmax(-1) == 1 if self.config.shape.uses_denoiser else None
         if mode == "features":  # c1: the same input at every point, so the code is a function of the feature
             flat = torch.zeros_like(flat)
         elif mode == "points":  # c2: no skip propagation (the shape loss reaches the detector only through live boxes)
