@@ -45,6 +45,8 @@ EXTRAS = [
      ("refine_boxes",)),
     ("+ ΔR bound", "ΔR soft-clipped as in training (ShapeConfig.align_max_delta)", ("clip_align_delta",)),
     ("+ iso-levels", "the weights' mesh iso-levels per class instead of 0.5", ("mesh_threshold", "mesh_class_thresholds")),
+    ("+ tracked extraction", "MISE from 16³ evaluating only the points the surface needs, near-level cells looked into",
+     ("mesh_extraction",)),
     ("+ mesh fit", "trimmed ICP of each mesh to its object's points, moving its box", ("mesh_fit_iterations",)),
     ("+ floor snap", "box bottoms within reach of the scan's floor put on it", ("floor_snap_distance",)),
     ("+ score weighting", "scores times exp(-d / s), d the points-to-mesh distance", ("mesh_score_distance",)),

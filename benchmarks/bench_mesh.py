@@ -1,15 +1,17 @@
-"""Mesh extraction per object at 32 / 64 / 128^3: MISE against the dense grid; then the simplified
-meshes that `rfdnet infer` and `rfdnet demo` write against the full ones.
+"""Mesh extraction per object at 32 / 64 / 128^3: MISE and tracked MISE against the dense grid;
+then the simplified meshes that `rfdnet infer` and `rfdnet demo` write against the full ones.
 
     python benchmarks/bench_mesh.py --weights W --data DIR [--scenes 2] [--rooms 2] [--report docs/results/mesh.md]
-    python benchmarks/bench_mesh.py --only simplify --weights W [--rooms 2]   # that section alone, the rest kept
+    python benchmarks/bench_mesh.py --only mise --weights W --data DIR [--scenes 2]   # one section, the other kept
+    python benchmarks/bench_mesh.py --only simplify --weights W [--rooms 2]
 
 The objects are a trained model's detections (score > 0.5) in the first test scenes of DIR, so the
 occupancy fields are real ones, not analytic stand-ins. Per resolution: seconds per object and
-occupancy queries per object of MISE (from 32^3) and of evaluating every grid point, and the IoU
-of the two occupancy grids the meshes are cut from (grid points with p > 0.5). Then the decoder in
-bfloat16 (`rfdnet.model.precision`) against float32, both by MISE: seconds, the grid IoU, and how
-far apart the two meshes are.
+occupancy queries per object of MISE (from 32^3), of tracked MISE (from 16^3,
+rfdnet.mesh.mise.tracked_grid) and of evaluating every grid point, and the IoU of each grid's
+occupied points (p above the level) against the dense grid's. Then, on CPUs with bfloat16
+instructions, the decoder in bfloat16 (`rfdnet.model.precision`) against float32, both by MISE:
+seconds, the grid IoU, and how far apart the two meshes are.
 
 Simplification (rfdnet.mesh.simplify): the demo room (rfdnet demo's seed) and --rooms - 1 further
 synthetic rooms through the weights at 128^3 (objects with detection scores above 0.5, as `rfdnet
@@ -24,7 +26,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -42,11 +43,11 @@ from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, InputError, run_script
-from rfdnet.model.precision import cpu_description
+from rfdnet.model.precision import cpu_description, cpu_has_amx_bf16
 from rfdnet.fileio import write_text
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.geometry.transforms import QUERY_BOUND, canonical_mesh
-from rfdnet.mesh.mise import dense_grid, grid_to_mesh, mise_grid
+from rfdnet.mesh.mise import TRACKING_BAND, dense_grid, grid_to_mesh, mise_grid, tracked_grid
 from rfdnet.mesh.simplify import is_closed, surface_gap as hausdorff_gap
 from rfdnet.pipeline import detect, mesh_levels, shape_codes, simplified
 from rfdnet.weights import load_weights
@@ -163,9 +164,11 @@ def main() -> None:
 
 
 def mise_section(args) -> str:
-    """The MISE benchmark (module docstring) -> its markdown text."""
+    """The extraction benchmark (module docstring) -> its markdown text."""
     network = load_weights(args.weights).eval()
     sc, inference = network.config.shape, network.config.inference
+    # bfloat16 runs where the CPU has the instructions; elsewhere oneDNN emulates it, far slower.
+    with_bf16 = cpu_has_amx_bf16() or "avx512_bf16" in Path("/proc/cpuinfo").read_text()
 
     fields, low_fields = [], []  # (field fn, number of objects), float32 and bfloat16 decoder
     for index, scene_id in enumerate(read_split(args.data, "test")[:args.scenes]):
@@ -185,64 +188,78 @@ def mise_section(args) -> str:
     if not objects:
         raise InputError("no detections above the score threshold in these scenes")
 
-    def extract(fn, n: int, steps: int):
-        """MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
+    def extract(fn, n: int, steps: int, method: str = "mise"):
+        """MISE or tracked MISE, then marching cubes as extract_meshes does. -> (grid, queries, meshes), seconds."""
         def run():
-            grid, queries = mise_grid(fn, n, inference.mesh_resolution0, steps)
+            if method == "tracked":
+                grid, queries = tracked_grid(fn, n, inference.mesh_resolution0 // 2, steps + 1)
+            else:
+                grid, queries = mise_grid(fn, n, inference.mesh_resolution0, steps)
             return grid, queries, [grid_to_mesh(v) for v in grid.numpy()]
         return timed(run)
 
     rows, low_rows = [], []
     for steps in range(3):
         resolution = inference.mesh_resolution0 * 2**steps
-        mise_s = dense_s = mise_q = dense_q = low_s = 0.0
-        ious, low_ious, gaps, floors = [], [], [], []
+        mise_s = dense_s = mise_q = dense_q = low_s = tracked_s = tracked_q = 0.0
+        ious, tracked_ious, low_ious, gaps, floors = [], [], [], [], []
         for (field, n), (low_field, _) in zip(fields, low_fields):
             (mise, queries, meshes), seconds = extract(field, n, steps)
             mise_s, mise_q = mise_s + seconds, mise_q + queries
+            (tracked, queries, _), seconds = extract(field, n, steps, "tracked")
+            tracked_s, tracked_q = tracked_s + seconds, tracked_q + queries
             (grid, queries), seconds = timed(lambda: dense_grid(field, n, resolution))
             _, mc_seconds = timed(lambda: [grid_to_mesh(v) for v in grid.numpy()])
             dense_s, dense_q = dense_s + seconds + mc_seconds, dense_q + queries
             ious += grid_ious(mise, grid)
-            (low, _, low_meshes), seconds = extract(low_field, n, steps)
-            low_s += seconds
-            low_ious += grid_ious(low, mise)
-            gaps += [surface_gap(a, b) for a, b in zip(low_meshes, meshes)]
-            floors += [surface_gap(b, b) for b in meshes]
-        rows.append((resolution, mise_s / objects, mise_q / objects, dense_s / objects, dense_q / objects,
-                     float(np.mean(ious)) if ious else float("nan"), float(np.min(ious)) if ious else float("nan")))
+            tracked_ious += grid_ious(tracked, grid)
+            if with_bf16:
+                (low, _, low_meshes), seconds = extract(low_field, n, steps)
+                low_s += seconds
+                low_ious += grid_ious(low, mise)
+                gaps += [surface_gap(a, b) for a, b in zip(low_meshes, meshes)]
+                floors += [surface_gap(b, b) for b in meshes]
+        rows.append((resolution, dense_s / objects, dense_q / objects, mise_s / objects, mise_q / objects,
+                     np.mean(ious), np.min(ious), tracked_s / objects, tracked_q / objects, np.mean(tracked_ious),
+                     np.min(tracked_ious)))
         print(rows[-1], flush=True)
-        cell = 2 * QUERY_BOUND / resolution
-        low_rows.append((resolution, mise_s / objects, low_s / objects, float(np.mean(low_ious)),
-                         float(np.min(low_ious)), float(np.nanmean(gaps)) / cell, float(np.nanmax(gaps)) / cell,
-                         float(np.nanmean(floors)) / cell))
-        print(low_rows[-1], flush=True)
+        if with_bf16:
+            cell = 2 * QUERY_BOUND / resolution
+            low_rows.append((resolution, mise_s / objects, low_s / objects, float(np.mean(low_ious)),
+                             float(np.min(low_ious)), float(np.nanmean(gaps)) / cell, float(np.nanmax(gaps)) / cell,
+                             float(np.nanmean(floors)) / cell))
+            print(low_rows[-1], flush=True)
 
     lines = [
-        "# Mesh extraction: MISE against the dense grid; simplified meshes against the full ones",
+        "# Mesh extraction: MISE and tracked MISE against the dense grid; simplified meshes against the full ones",
         "",
-        f"`python benchmarks/bench_mesh.py --weights {args.weights} --data {args.data} --scenes {args.scenes} --rooms {args.rooms}` on "
-        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__} "
-        f"({torch.get_num_threads()} threads).",
+        f"`python benchmarks/bench_mesh.py --only mise --weights {args.weights} --data {args.data} --scenes {args.scenes}` "
+        f"on {cpu_description()}, {os.cpu_count()} cores, torch {torch.__version__} ({torch.get_num_threads()} threads).",
         "",
         f"{objects} objects: the detections scoring above {DEFAULT_SCORE_THRESHOLD} in the first {args.scenes} "
         f"test scenes, all objects of a scene extracted together (decoder width {sc.decoder_width}, "
-        f"{sc.decoder_blocks} CBN blocks, folded eval path), each at the weights' iso-level of its class "
+        f"{sc.decoder_blocks} CBN blocks, folded eval path, float32), each at the weights' iso-level of its class "
         f"({', '.join(f'{n} {t}' for n, t in zip(CLASS_NAMES, inference.class_thresholds()))}). "
-        "Seconds include marching cubes. IoU: the occupied points (above the level) of the MISE grid against "
-        "those of the dense grid, per object.",
+        f"MISE (Occupancy Networks', the paper's) starts from {inference.mesh_resolution0}³; tracked MISE "
+        f"(`rfdnet.mesh.mise.tracked_grid`, what the shipped weights run) from {inference.mesh_resolution0 // 2}³ and "
+        "evaluates only the corners of the cells the surface crosses, looking into cells whose corners come within "
+        f"{TRACKING_BAND:g} logits of the level at every step but the last. Seconds include marching cubes; they "
+        "move by 10-20% between runs on a shared machine (`docs/results/speed.md` times whole predictions). IoU: the "
+        "occupied points (above the level) of each grid against those of the dense grid, per object.",
         "",
-        "| grid | MISE s / object | MISE queries / object | dense s / object | dense queries / object "
-        "| fewer queries | IoU mean | IoU min |",
-        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| grid | dense s / object | dense queries / object | MISE s / object | MISE queries / object | MISE IoU mean "
+        "| MISE IoU min | tracked s / object | tracked queries / object | fewer than MISE | tracked IoU mean "
+        "| tracked IoU min |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for resolution, ms, mq, ds, dq, iou, iou_min in rows:
-        lines.append(f"| {resolution}³ | {ms:.3f} | {mq:,.0f} | {ds:.3f} | {dq:,.0f} | {dq / mq:.1f}× | {iou:.4f} | "
-                     f"{iou_min:.4f} |")
+    for resolution, ds, dq, ms, mq, iou, iou_min, ts, tq, tiou, tiou_min in rows:
+        lines.append(f"| {resolution}³ | {ds:.3f} | {dq:,.0f} | {ms:.3f} | {mq:,.0f} | {iou:.4f} | {iou_min:.4f} "
+                     f"| {ts:.3f} | {tq:,.0f} | {mq / tq:.2f}× | {tiou:.4f} | {tiou_min:.4f} |")
+    lines += ["", "## bfloat16 decoder against float32", ""]
+    if not with_bf16:
+        return "\n".join(lines + [f"Not measured: {cpu_description()} has no bfloat16 instructions, where oneDNN "
+                                  "emulates them (the `auto` precision takes float32 there).", ""])
     lines += [
-        "",
-        "## bfloat16 decoder against float32",
-        "",
         "Both by MISE, marching cubes included (the float32 column is the MISE column above). Grid IoU "
         "as above, of the bfloat16 grid against the float32 "
         "one. Surface gap: the mean distance between the two meshes' surfaces (half the symmetric "
@@ -257,7 +274,6 @@ def mise_section(args) -> str:
         lines.append(f"| {resolution}³ | {fs:.3f} | {bs:.3f} | {fs / bs:.2f}× | {iou:.4f} | {iou_min:.4f} | "
                      f"{gap:.3f} | {gap_max:.3f} | {floor:.3f} |")
     return "\n".join(lines) + "\n"
-
 
 if __name__ == "__main__":
     run_script(main)

@@ -6,19 +6,21 @@ One synthetic room (a seed no training run used, scanned at 80K points) is subsa
 point count and fed to the network as it is (`max_points` = that count, not the config's
 num_points). Each setting runs in its own process, so that its peak RSS is its own: weights,
 network, meshes, everything of one prediction. Detector time is the detector's forward pass;
-mesh time is the rest of `predict` (3D NMS, shape codes, MISE, marching cubes, placement). Each
+mesh time is the rest of `predict` (3D NMS, shape codes, mesh extraction, marching cubes, placement). Each
 decoder precision of --precisions is measured (`auto`, the default of `predict`, is bf16 on CPUs
 with AMX and fp32 elsewhere).
 
 Mesh time grows with the number of objects, so a second table times ROOMS further rooms of 4 to
-15 ground-truth objects at 80K points with the default precision, and a least-squares line
-seconds = a + b * objects judges the issue's targets at 10 objects.
+15 ground-truth objects at 80K points with the default precision, each with MISE and with tracked
+MISE (EXTRACTIONS), and a least-squares line seconds = a + b * objects judges the issue's targets
+at 10 objects.
 Run it on a quiet machine: other jobs inflate the times.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -43,6 +45,7 @@ ROOM_SEED = 7_000_001  # not a training seed
 ROOMS = range(7_000_001, 7_000_011)  # the rooms table: these seeds give 4 to 15 ground-truth objects
 POINT_COUNTS = (20_000, 40_000, 80_000)
 RESOLUTIONS = (32, 64, 128)
+EXTRACTIONS = ("mise", "tracked")  # InferenceConfig.mesh_extraction: the path before, and the shipped one
 
 
 def measure(points_file: str, weights: str, count: int, resolution: int, precision: str, repeats: int) -> dict:
@@ -65,22 +68,29 @@ def measure(points_file: str, weights: str, count: int, resolution: int, precisi
 
 
 def measure_rooms(weights: str, repeats: int) -> list[dict]:
-    """The rooms table, in this process: per room and grid, median seconds of predict at 80K points
-    (default precision) and the objects meshed."""
+    """The rooms table, in this process: per room, grid and mesh extraction (MISE, the path before
+    tracked MISE, and tracked), median seconds of predict at 80K points (default precision) and the
+    objects meshed. The two extractions alternate room by room, so that a slower spell of a shared
+    machine falls on both."""
     model = load_model(weights)
+    stored = model.inference
     rows = []
     for seed in ROOMS:
         scene, _, _ = generate_scene(0, SynthConfig(num_scenes=1, seed=seed, num_points=max(POINT_COUNTS)),
                                      ProceduralSource())
         for resolution in RESOLUTIONS[1:]:
-            objects = []
+            for extraction in EXTRACTIONS:
+                model.network.config.inference = dataclasses.replace(stored, mesh_extraction=extraction)
+                objects = []
 
-            def predict() -> None:
-                objects[:] = model.predict(scene.points, resolution=resolution, max_points=max(POINT_COUNTS))
+                def predict() -> None:
+                    objects[:] = model.predict(scene.points, resolution=resolution, max_points=max(POINT_COUNTS))
 
-            seconds = median_seconds(predict, repeats)
-            rows.append({"seed": seed, "ground_truth": scene.num_objects, "resolution": resolution,
-                         "precision": model.precision, "objects": len(objects), "total_s": seconds})
+                seconds = median_seconds(predict, repeats)
+                rows.append({"seed": seed, "ground_truth": scene.num_objects, "resolution": resolution,
+                             "extraction": extraction, "precision": model.precision, "objects": len(objects),
+                             "total_s": seconds})
+    model.network.config.inference = stored
     return rows
 
 
@@ -168,16 +178,30 @@ def main() -> None:
         "the first room after a warm-up. Objects: those meshed (detections scoring above "
         f"{DEFAULT_SCORE_THRESHOLD}), which is what the time follows.",
         "",
-        "| room seed | ground-truth objects | objects meshed | 64³ s per scene | 128³ s per scene |",
-        "|---|---:|---:|---:|---:|",
+        "Each room runs with MISE from 32³ (Occupancy Networks', the paper's and the path before tracked MISE) and "
+        "with tracked MISE from 16³ (`rfdnet.mesh.mise.tracked_grid`, what the shipped weights run), alternately.",
+        "",
+        "| room seed | ground-truth objects | objects meshed | 64³ MISE s | 64³ tracked s | speed-up "
+        "| 128³ MISE s | 128³ tracked s | speed-up |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    by_resolution = {res: [r for r in rooms if r["resolution"] == res] for res in RESOLUTIONS[1:]}
-    for r64, r128 in zip(by_resolution[64], by_resolution[128]):
-        lines.append(f"| {r64['seed']} | {r64['ground_truth']} | {r64['objects']} | {r64['total_s']:.2f} | "
-                     f"{r128['total_s']:.2f} |")
-    fits = {res: fit_line(by_resolution[res]) for res in by_resolution}
-    lines += [""] + [f"- {res}³: seconds = {a:.3f} + {b:.3f} x objects (least squares over the {len(ROOMS)} rooms)."
-                     for res, (a, b) in fits.items()]
+    cell = {(r["seed"], r["resolution"], r["extraction"]): r for r in rooms}
+    for seed in ROOMS:
+        first = cell[seed, 64, "mise"]
+        line = f"| {seed} | {first['ground_truth']} | {first['objects']} |"
+        for res in RESOLUTIONS[1:]:
+            mise, tracked = cell[seed, res, "mise"]["total_s"], cell[seed, res, "tracked"]["total_s"]
+            line += f" {mise:.2f} | {tracked:.2f} | {mise / tracked:.2f}× |"
+        lines.append(line)
+    fits = {(res, ex): fit_line([r for r in rooms if r["resolution"] == res and r["extraction"] == ex])
+            for res in RESOLUTIONS[1:] for ex in EXTRACTIONS}
+    lines += [""] + [f"- {res}³, {ex}: seconds = {a:.3f} + {b:.3f} x objects (least squares over the {len(ROOMS)} "
+                     f"rooms); {a + 10 * b:.2f} s at 10 objects." for (res, ex), (a, b) in fits.items()]
+    for res in RESOLUTIONS[1:]:
+        total = {ex: sum(r["total_s"] for r in rooms if r["resolution"] == res and r["extraction"] == ex)
+                 for ex in EXTRACTIONS}
+        lines.append(f"- {res}³: the {len(ROOMS)} rooms take {total['mise']:.1f} s with MISE and {total['tracked']:.1f} s "
+                     f"tracked: speed-up {total['mise'] / total['tracked']:.2f}×.")
 
     lines += ["", "Targets of the product issue, at 80K points:"]
     for precision in precisions:
@@ -188,10 +212,10 @@ def main() -> None:
             lines.append(f"- {row['precision']} ({precision}), {resolution}³, room {ROOM_SEED} ({row['objects']} "
                          f"objects): {row['total_s']:.2f} s per scene against <= {limit} s: {verdict}.")
     for resolution, limit in ((64, 1.0), (128, 3.0)):
-        a, b = fits[resolution]
+        a, b = fits[resolution, "tracked"]
         at_ten = a + 10 * b
-        lines.append(f"- {rooms[0]['precision']} (auto), {resolution}³, 10 objects by the rooms line: {at_ten:.2f} s "
-                     f"per scene against <= {limit} s: {'met' if at_ten <= limit else 'not met'}.")
+        lines.append(f"- {rooms[0]['precision']} (auto), tracked, {resolution}³, 10 objects by the rooms line: "
+                     f"{at_ten:.2f} s per scene against <= {limit} s: {'met' if at_ten <= limit else 'not met'}.")
     peak = max(r["peak_rss_mb"] for r in rows)
     lines.append(f"- Peak RSS: {peak:.0f} MB at most against <= 1500 MB: {'met' if peak <= 1500 else 'not met'}.")
     write_text(args.report, "\n".join(lines) + "\n")

@@ -90,10 +90,10 @@ class Predictor:
                 score_threshold: float = DEFAULT_SCORE_THRESHOLD, max_points: int | None = None,
                 voxel_size: float | None = None, mesh_error_mm: float = 0.0,
                 shape_samples: int = 0, method: str = "weights") -> list[DetectedObject]:
-        """Objects of one scan, by descending score: one class per object, 3D NMS, meshes by MISE.
+        """Objects of one scan, by descending score: one class per object, 3D NMS, a mesh each.
 
-        points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 (MISE from 32^3, 0, 1 or
-        2 refinements; default the config's, 128). score_threshold: keep objects whose detection
+        points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 cells a side (default
+        the config's, 128), by the weights' mesh extraction (InferenceConfig.mesh_extraction). score_threshold: keep objects whose detection
         score is above it (DetectedObject).
         max_points: points fed to the network (default the config's num_points). voxel_size: mesh
         detail in metres, the largest cell along each object's longest side; a small object then gets
@@ -104,7 +104,7 @@ class Predictor:
         object `shape_uncertainty` (1 - their mean pairwise IoU) and `hypotheses` (the K meshes,
         16^3); 0 (default): the z = 0 mesh only, as in the paper. method: "weights" (default), every
         test-time step the weights file turns on; "paper", the paper's method: the detector's boxes
-        meshed at iso-level 0.5, with no box refiner, ΔR bound, mesh fit, floor snap or score
+        meshed by MISE at iso-level 0.5, with no box refiner, ΔR bound, mesh fit, floor snap or score
         weighting (rfdnet.pipeline.with_method).
         """
         if not 0.0 <= score_threshold <= 1.0:

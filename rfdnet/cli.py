@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from rfdnet.classes import CLASS_NAMES
+from rfdnet.config import MESH_EXTRACTIONS
 from rfdnet.errors import ArgumentParser, InputError
 from rfdnet.model.precision import PRECISIONS
 
@@ -57,7 +58,7 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     """The options of every command that runs a trained model."""
     p.add_argument("--weights", default=None, help="weights file (default: the shipped weights)")
     p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=None,
-                   help="mesh grid (MISE from 32^3; default 128)")
+                   help="mesh grid: 32, 64 or 128 cells a side (default 128)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
@@ -66,8 +67,8 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
 def _add_method_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--method", choices=("weights", "paper"), default="weights",
                    help="weights: every test-time step the weights file turns on (default); paper: the paper's "
-                        "method, without the box refiner, ΔR bound, per-class iso-levels, mesh fit, floor snap "
-                        "and score weighting")
+                        "method: MISE, without the box refiner, ΔR bound, per-class iso-levels, mesh fit, "
+                        "floor snap and score weighting")
 
 
 def _fractions(text: str) -> tuple[float, float, float]:
@@ -247,7 +248,8 @@ def _cmd_export_weights(args: argparse.Namespace) -> None:
 
     check_output_file(args.out, args.force)
     stages = export_checkpoint(args.checkpoint, args.out, args.mesh_threshold, args.class_mesh_thresholds,
-                               args.mesh_fit_iterations, args.mesh_score_distance, args.floor_snap_distance)
+                               args.mesh_fit_iterations, args.mesh_score_distance, args.floor_snap_distance,
+                               args.mesh_extraction)
     print(f"wrote {args.out} (stages: {', '.join(stages)})")
 
 
@@ -283,7 +285,7 @@ def _add_tune_args(p: argparse.ArgumentParser, max_scenes: int, out: str, choose
         p.add_argument("--choose-scenes", type=_positive_int, default=24,
                        help="the first N of them choose, the rest check the choice (default 24)")
     p.add_argument("--resolution", type=int, choices=(32, 64, 128), default=64,
-                   help="mesh grid (MISE from 32^3; default 64)")
+                   help="mesh grid: 32, 64 or 128 cells a side (default 64)")
     p.add_argument("--device", choices=("cpu", "cuda"), default="cpu", help="default cpu")
     p.add_argument("--precision", choices=PRECISIONS, default="auto",
                    help="occupancy decoder arithmetic: auto = bf16 on CPUs with AMX, else fp32")
@@ -444,6 +446,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="put the bottom of each placed box that ends within METRES of the scan's floor onto it, "
                         "its top kept (0: off; default: the checkpoint config's; `rfdnet tune floor-snap` "
                         "picks one)")
+    p.add_argument("--mesh-extraction", choices=MESH_EXTRACTIONS, default=None,
+                   help="mise: Occupancy Networks' MISE (the paper's); tracked: the same grid, only the points "
+                        "the surface needs, thin parts kept (default: the checkpoint config's)")
     p.add_argument("--force", action="store_true", help="replace an existing weights file")
     p.set_defaults(func=_cmd_export_weights)
 

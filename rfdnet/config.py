@@ -17,6 +17,8 @@ from typing import Any
 import yaml
 
 from rfdnet.classes import NUM_CLASSES
+
+MESH_EXTRACTIONS = ("mise", "tracked")  # InferenceConfig.mesh_extraction
 from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
 
@@ -181,6 +183,10 @@ class InferenceConfig:
     clip_align_delta: bool = True
     mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
     mesh_upsampling_steps: int = 2
+    # "mise": Occupancy Networks' MISE, the paper's. Not in the paper, "tracked": the same grid from
+    # one refinement more, evaluating only the points the surface needs and refining cells a thin
+    # part may cross (rfdnet.mesh.mise.tracked_grid): fewer queries, closer to the dense grid.
+    mesh_extraction: str = "mise"
     mesh_threshold: float = 0.5
     # Iso-levels per class (rfdnet.classes.CLASS_NAMES order), chosen on validation data; a mesh takes
     # the level of its proposal's most likely class. Empty: mesh_threshold for every class.
@@ -215,6 +221,12 @@ class InferenceConfig:
         if len(self.mesh_class_thresholds) not in (0, NUM_CLASSES):
             raise InputError(f"inference: mesh_class_thresholds needs {NUM_CLASSES} entries (one per class) or none, "
                              f"got {len(self.mesh_class_thresholds)}")
+        if self.mesh_extraction not in MESH_EXTRACTIONS:
+            raise InputError(f"inference: mesh_extraction must be one of {', '.join(MESH_EXTRACTIONS)}, "
+                             f"got {self.mesh_extraction!r}")
+        if self.mesh_extraction == "tracked" and self.mesh_resolution0 % 2:
+            raise InputError(f"inference: tracked mesh extraction starts from mesh_resolution0 / 2, which needs an "
+                             f"even mesh_resolution0, got {self.mesh_resolution0}")
         if self.min_box_points < 0:
             raise InputError(f"inference: min_box_points must be >= 0 (0: keep every box), got {self.min_box_points}")
         if self.mesh_fit_iterations < 0:

@@ -64,14 +64,15 @@ def check_method(method: str) -> str:
 
 def with_method(inference: InferenceConfig, method: str) -> InferenceConfig:
     """`inference` as `method` runs it: "weights" as it is; "paper" with every step the paper does
-    not have turned off (box refiner, the ΔR bound, per-class and non-0.5 iso-levels, mesh fit, floor
-    snap, score weighting by mesh agreement, the reference's empty-box removal). Output options
+    not have turned off (box refiner, the ΔR bound, per-class and non-0.5 iso-levels, tracked mesh
+    extraction in place of MISE, mesh fit, floor snap, score weighting by mesh agreement, the
+    reference's empty-box removal). Output options
     (grid, detail per metre, simplification, shape samples) are kept. A network trained with a ΔR
     bound then runs without it, as Eq. 1 is written, which is not how it was trained."""
     if check_method(method) == "weights":
         return inference
     return dataclasses.replace(inference, refine_boxes=False, clip_align_delta=False, mesh_threshold=0.5,
-                               mesh_class_thresholds=(), mesh_fit_iterations=0, floor_snap_distance=0.0,
+                               mesh_class_thresholds=(), mesh_extraction="mise", mesh_fit_iterations=0, floor_snap_distance=0.0,
                                mesh_score_distance=0.0, min_box_points=0)
 
 
@@ -292,7 +293,8 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
         group = np.flatnonzero(steps == k)
         rows = torch.as_tensor(group)
         group_meshes, _ = extract_meshes(lambda p, o, rows=rows: field(p, rows[o]) - levels[rows[o]], len(group),
-                                         inference.mesh_resolution0, int(k), timer=timer)
+                                         inference.mesh_resolution0, int(k), timer=timer,
+                                         method=inference.mesh_extraction)
         for i, mesh in zip(group, group_meshes):
             meshes[i] = mesh
     with timer.stage("mesh fit"):

@@ -68,6 +68,13 @@ def test_inference_settings_are_checked(field, value, message):
         InferenceConfig(**{field: value})
 
 
+def test_mesh_extraction_is_checked():
+    with pytest.raises(InputError, match="mesh_extraction must be one of mise, tracked"):
+        InferenceConfig(mesh_extraction="dense")
+    with pytest.raises(InputError, match="even mesh_resolution0"):
+        InferenceConfig(mesh_extraction="tracked", mesh_resolution0=33)
+
+
 def test_align_max_delta_is_checked():
     with pytest.raises(InputError, match=re.escape("align_max_delta must be >= 0")):
         ShapeConfig(align_max_delta=-0.5)
@@ -80,6 +87,7 @@ def test_configs_of_the_earlier_layout_load_with_their_test_time_keys_moved(tmp_
     inference = old.pop("inference")
     del inference["refine_boxes"], inference["mesh_voxel_size"], inference["mesh_max_error"]  # newer keys
     del inference["shape_samples"], inference["clip_align_delta"], inference["min_box_points"]
+    del inference["mesh_extraction"]
     old["shape"] |= inference | {"mesh_threshold": 0.7, "mesh_fit_iterations": 12, "feature_dropout": 0.0}
     config = config_from_dict(RfDNetConfig, old)
     assert config.inference == InferenceConfig(mesh_threshold=0.7, mesh_fit_iterations=12)

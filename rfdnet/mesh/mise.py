@@ -180,6 +180,117 @@ def grid_to_mesh(values: np.ndarray | torch.Tensor, threshold: float = 0.5) -> t
     return trimesh.Trimesh(verts, faces[:, ::-1], process=False)
 
 
+# The 8 corners of a cell as offsets from its first one, (8, 3).
+_CORNERS = torch.tensor([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+# Logits from the level within which a coarse cell is looked into although its corners agree: a part
+# (or a gap) thinner than the coarse cells shows there as corners close to the level (tracked_grid).
+TRACKING_BAND = 2.0
+TRACKED_OBJECTS = 2  # objects extract_meshes gives tracked_grid at a time
+
+
+def _distinct(index: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:
+    """The distinct values of `index` (int64, into a flat grid) in increasing order. flag: a
+    zeroed bool scratch grid of that size, left zeroed: marking it beats sorting for big batches."""
+    if 16 * len(index) < len(flag):
+        return torch.unique(index)
+    flag[index] = True
+    out = flag.nonzero().squeeze(1)
+    flag[out] = False
+    return out
+
+
+def _evaluate_flat(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, points: torch.Tensor, chunk: int) -> None:
+    """fn at the flat indices `points` of the (B, R+1, R+1, R+1) grid `values`, written into it
+    and marked in `known`."""
+    size = values.shape[1]
+    objects, rest = points // size**3, points % size**3
+    index = torch.stack([rest // (size * size), rest // size % size, rest % size], 1)
+    values.view(-1)[points] = _evaluate(fn, index, objects, size - 1, chunk)
+    known.view(-1)[points] = True
+
+
+def _track_surface(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, level: float, chunk: int) -> int:
+    """Evaluate, in place, the unknown corners of each cell that the values cross, until every
+    crossed cell has all its corners known. -> queries.
+
+    values: (B, R+1, R+1, R+1) float32 logits, estimates where `known` (same shape, bool) is False.
+    A surface may leave the cells that were refined: a point on the face of an unrefined cell can
+    turn out on the other side of the level, and the surface is followed into that cell too.
+    """
+    size = values.shape[1]
+    cells = torch.zeros_like(known)  # True at the first corner of each cell
+    cells[:, :-1, :-1, :-1] = True
+    flat_values, flat_known, flat_cells = values.view(-1), known.view(-1), cells.view(-1)
+    offsets = (_CORNERS * torch.tensor([size * size, size, 1])).sum(1)  # (8,)
+    flag = torch.zeros_like(flat_known)
+    # The first pass takes the cells the estimates cross, found on the whole grid at once.
+    pending = F.pad(_active_cells(values, level), (0, 1, 0, 1, 0, 1)).view(-1).nonzero().squeeze(1)
+    queries = 0
+    while len(pending):
+        corners = pending.unsqueeze(1) + offsets  # (C, 8)
+        inside = flat_values[corners] > level
+        corners = corners[inside.any(1) & ~inside.all(1)]
+        points = corners[~flat_known[corners]]
+        if not len(points):
+            break
+        points = _distinct(points, flag)
+        _evaluate_flat(fn, values, known, points, chunk)
+        queries += len(points)
+        # Only cells with a corner just evaluated can have changed. A corner minus an offset that
+        # wraps into another row or object lands on index R of some axis, which starts no cell.
+        touched = (points.unsqueeze(1) - offsets).reshape(-1)
+        touched = touched[touched >= 0]
+        pending = _distinct(touched[flat_cells[touched]], flag)
+    return queries
+
+
+def tracked_grid(
+    fn: OccupancyFn,
+    num_objects: int,
+    resolution0: int = 16,
+    upsampling_steps: int = 3,
+    threshold: float = 0.5,
+    band: float = TRACKING_BAND,
+    chunk: int = 262_144,
+) -> tuple[torch.Tensor, int]:
+    """MISE that follows the surface: each step evaluates only the points of the finer grid that
+    the surface needs, and looks into cells a thin part may pass through. -> as mise_grid.
+
+    Each step fills the finer grid with trilinear estimates from the coarser one, evaluates the
+    corners of the fine cells the estimates cross, then follows the surface: every fine cell that the
+    values so far show crossed gets its unknown corners evaluated, until each crossed cell has all
+    its corners known. Marching cubes reads crossed cells alone, so a mesh is cut from evaluated
+    values only; the estimates decide nothing but which cells are looked at. At every step but the
+    last (the only one when there is one), a coarse cell whose corners agree but come within `band`
+    logits of the level (a thin part, or a thin gap, may pass between them) gets one query at its
+    centre, and is followed from there if that crosses.
+    On the shipped weights' fields that is fewer queries than mise_grid from a grid twice as fine,
+    and a mesh closer to the dense grid's (docs/results/mesh.md).
+    """
+    level = logit(threshold)
+    values, queries = dense_grid(fn, num_objects, resolution0, chunk)
+    known = torch.ones_like(values, dtype=torch.bool)
+    for step in range(upsampling_steps):
+        near = None  # cells whose corners agree but come within the band of the level
+        if band > 0 and (step < upsampling_steps - 1 or upsampling_steps == 1):
+            grid = values.unsqueeze(1)
+            corner_max = F.max_pool3d(grid, kernel_size=2, stride=1).squeeze(1)
+            corner_min = -F.max_pool3d(-grid, kernel_size=2, stride=1).squeeze(1)
+            outside, inside = corner_max <= level, corner_min > level
+            near = (outside & (corner_max > level - band)) | (inside & (corner_min < level + band))
+        size = 2 * values.shape[1] - 1
+        values = F.interpolate(values.unsqueeze(1), size=(size,) * 3, mode="trilinear", align_corners=True).squeeze(1)
+        coarse_known, known = known, torch.zeros_like(values, dtype=torch.bool)
+        known[:, ::2, ::2, ::2] = coarse_known
+        if near is not None:
+            b, i, j, k = near.nonzero().unbind(1)
+            centres = ((b * size + 2 * i + 1) * size + 2 * j + 1) * size + 2 * k + 1
+            _evaluate_flat(fn, values, known, centres, chunk)
+            queries += len(centres)
+        queries += _track_surface(fn, values, known, level, chunk)
+    return values, queries
+
+
 def extract_meshes(
     fn: OccupancyFn,
     num_objects: int,
@@ -187,11 +298,27 @@ def extract_meshes(
     upsampling_steps: int = 2,
     threshold: float = 0.5,
     timer: StageTimer = NO_TIMER,
+    method: str = "mise",
 ) -> tuple[list[trimesh.Trimesh], int]:
-    """Canonical-frame meshes of `num_objects` occupancy fields via MISE; -> (meshes, queries).
-    timer: gets the stages "decoder queries" (MISE) and "marching cubes", and the count of queries."""
+    """Canonical-frame meshes of `num_objects` occupancy fields on the grid of resolution0 *
+    2**upsampling_steps cells; -> (meshes, queries). method: "mise" (Occupancy Networks', the
+    paper's) from resolution0, or "tracked" (tracked_grid) from a grid half as fine.
+    timer: gets the stages "decoder queries" and "marching cubes", and the count of queries."""
     with timer.stage("decoder queries"):
-        values, queries = mise_grid(fn, num_objects, resolution0, upsampling_steps, threshold)
+        if method not in ("mise", "tracked"):
+            raise ValueError(f"unknown mesh extraction {method!r}")
+        if method == "tracked":
+            # A few objects at a time: the bookkeeping of a 129^3 grid is some 100 MB an object.
+            grids, queries = [], 0
+            for start in range(0, num_objects, TRACKED_OBJECTS):
+                n = min(TRACKED_OBJECTS, num_objects - start)
+                grid, q = tracked_grid(lambda p, o, start=start: fn(p, o + start), n, resolution0 // 2,
+                                       upsampling_steps + 1, threshold)
+                grids.append(grid)
+                queries += q
+            values = torch.cat(grids)
+        else:
+            values, queries = mise_grid(fn, num_objects, resolution0, upsampling_steps, threshold)
     timer.count("decoder queries", queries)
     with timer.stage("marching cubes"):
         return [grid_to_mesh(v, threshold) for v in values.numpy()], queries

@@ -17,7 +17,7 @@ from torch import Tensor, nn
 from rfdnet.ops.linear import linear, linear_relu, scale_shift_relu
 
 
-QUERY_CHUNK = 8192
+QUERY_CHUNK = 4096
 
 
 def masked_max(x: Tensor, mask: Tensor | None) -> Tensor:

@@ -146,7 +146,7 @@ def restore_training_state(
 def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.PathLike,
                       mesh_threshold: float | None = None, class_thresholds: Sequence[float] | None = None,
                       mesh_fit_iterations: int | None = None, mesh_score_distance: float | None = None,
-                      floor_snap_distance: float | None = None) -> list[str]:
+                      floor_snap_distance: float | None = None, mesh_extraction: str | None = None) -> list[str]:
     """Turn a training checkpoint (`last.pt` / `best.pt` of `rfdnet train`) into a weights file.
 
     A detection checkpoint holds the detector alone: it goes into RfDNet.detector and the shape
@@ -154,12 +154,12 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
     set the weights' InferenceConfig, None keeping the checkpoint config's: mesh_threshold,
     class_thresholds, the occupancy iso-level of the meshes, one for all classes or one per class,
     in (0, 1), when chosen on validation data (mesh_threshold alone clears per-class levels);
-    mesh_fit_iterations, mesh_score_distance, floor_snap_distance as InferenceConfig's. A weights
+    mesh_fit_iterations, mesh_score_distance, floor_snap_distance, mesh_extraction as InferenceConfig's. A weights
     file (.safetensors) in place of the checkpoint is written again with these settings changed,
     its tensors, stages and training record as they were. -> the stages.
     """
     settings = {"mesh_fit_iterations": mesh_fit_iterations, "mesh_score_distance": mesh_score_distance,
-                "floor_snap_distance": floor_snap_distance}
+                "floor_snap_distance": floor_snap_distance, "mesh_extraction": mesh_extraction}
     if Path(checkpoint_path).suffix == ".safetensors":
         inference = with_settings(read_config(checkpoint_path).inference, mesh_threshold, class_thresholds, settings)
         write_inference(checkpoint_path, out_path, inference)
@@ -189,7 +189,7 @@ def export_checkpoint(checkpoint_path: str | os.PathLike, out_path: str | os.Pat
 
 
 def with_settings(inference: InferenceConfig, mesh_threshold: float | None, class_thresholds: Sequence[float] | None,
-                  settings: dict[str, float | int | None]) -> InferenceConfig:
+                  settings: dict[str, float | int | str | None]) -> InferenceConfig:
     """export_checkpoint's mesh settings applied to an InferenceConfig; replace() validates them.
     settings: other InferenceConfig fields by name, None for those kept."""
     if mesh_threshold is not None or class_thresholds is not None:

@@ -128,6 +128,10 @@ def test_export_weights_command(tmp_path, capsys):
     capsys.readouterr()
     assert read_metadata(tmp_path / "t.safetensors")["config"]["inference"]["mesh_threshold"] == 0.7
     assert load_weights(tmp_path / "t.safetensors").config.inference.mesh_threshold == 0.7
+    assert main(["export-weights", str(tmp_path / "t.safetensors"), "--out", str(tmp_path / "m.safetensors"),
+                 "--mesh-extraction", "tracked"]) == 0
+    capsys.readouterr()
+    assert load_weights(tmp_path / "m.safetensors").config.inference.mesh_extraction == "tracked"
     assert main(["export-weights", str(tmp_path / "last.pt"), "--out", str(tmp_path / "u.safetensors"),
                  "--mesh-threshold", "1.5"]) == 2
     assert "mesh thresholds must lie in (0, 1)" in capsys.readouterr().err
@@ -365,9 +369,10 @@ def test_paper_method_turns_every_extra_off_and_keeps_output_options():
     shipped = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8,
                               mesh_fit_iterations=15, mesh_score_distance=0.04, floor_snap_distance=0.1,
                               mesh_voxel_size=0.02, mesh_max_error=0.005, shape_samples=4, mesh_upsampling_steps=1,
-                              min_box_points=5)
+                              min_box_points=5, mesh_extraction="tracked")
     paper = with_method(shipped, "paper")
     assert not paper.refine_boxes and not paper.clip_align_delta and paper.min_box_points == 0
+    assert paper.mesh_extraction == "mise"
     assert paper.class_thresholds() == (0.5,) * 8
     assert (paper.mesh_fit_iterations, paper.mesh_score_distance, paper.floor_snap_distance) == (0, 0.0, 0.0)
     kept = ("mesh_resolution0", "mesh_upsampling_steps", "mesh_voxel_size", "mesh_max_error", "shape_samples")

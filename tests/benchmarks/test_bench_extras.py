@@ -11,7 +11,7 @@ from tests.benchmarks.conftest import load_benchmark
 
 SHIPPED_LIKE = InferenceConfig(refine_boxes=True, mesh_threshold=0.65, mesh_class_thresholds=(0.7,) * 8,
                                mesh_fit_iterations=15, mesh_score_distance=0.04, floor_snap_distance=0.1,
-                               mesh_upsampling_steps=1)
+                               mesh_upsampling_steps=1, mesh_extraction="tracked")
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,8 @@ import torch
 
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.mesh.mise import (
-    dense_grid, extract_meshes, fine_points_of_cells, fine_points_of_cells_reference, grid_to_mesh, mise_grid,
+    _distinct, dense_grid, extract_meshes, fine_points_of_cells, fine_points_of_cells_reference, grid_to_mesh,
+    mise_grid, tracked_grid,
 )
 
 
@@ -71,3 +72,102 @@ def test_marching_cubes_on_surface_cells_only_gives_the_full_mesh():
 def test_empty_field_gives_empty_mesh():
     meshes, _ = extract_meshes(lambda p, o: torch.full((len(p),), -3.0), num_objects=1)
     assert meshes[0].is_empty
+
+
+def _plate(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+    """A plate 0.02 thick (1.2 cells at 64^3, a fifth of a 16^3 cell) between two grid planes of
+    16^3, its logits falling off smoothly away from it: the coarse grid sees it only as corners near
+    the level."""
+    inside = 0.01 - (points[:, 2] - 0.11).abs()
+    rim = 0.4 - points[:, :2].abs().amax(dim=1)
+    return 60.0 * torch.minimum(inside, rim)
+
+
+def _blobs(seed: int):
+    """Random occupancy fields: a few Gaussian blobs per object, some small, at random levels."""
+    g = torch.Generator().manual_seed(seed)
+    centres, widths, heights = torch.rand(3, 6, 3, generator=g) - 0.5, 0.03 + 0.15 * torch.rand(3, 6, generator=g), \
+        1 + 4 * torch.rand(3, 6, generator=g)
+
+    def fn(points: torch.Tensor, objects: torch.Tensor) -> torch.Tensor:
+        d2 = ((points[:, None] - centres[objects]) ** 2).sum(-1)
+        return (heights[objects] * torch.exp(-d2 / widths[objects] ** 2)).sum(1) - 1.0
+    return fn
+
+
+def _recording(fn):
+    """fn, and the set of grid points (as rounded coordinates) it was asked for."""
+    asked = []
+
+    def recorded(points, objects):
+        asked.append(torch.cat([objects[:, None].float(), points], 1))
+        return fn(points, objects)
+    return recorded, asked
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_tracked_grid_knows_every_corner_of_every_crossed_cell(seed):
+    """The invariant marching cubes needs: each cell the result's values cross has its 8 corners
+    evaluated, with fn's own values, so the mesh is the dense grid's there."""
+    fn, asked = _recording(_blobs(seed))
+    values, queries = tracked_grid(fn, num_objects=3, resolution0=8, upsampling_steps=3)
+    dense, _ = dense_grid(_blobs(seed), num_objects=3, resolution=64)
+    inside = (values > 0).float().unsqueeze(1)
+    pooled = torch.nn.functional.avg_pool3d(inside, 2, 1).squeeze(1)
+    crossed = (pooled > 0) & (pooled < 1)
+    corners = torch.zeros_like(values, dtype=torch.bool)
+    for i in (0, 1):
+        for j in (0, 1):
+            for k in (0, 1):
+                corners[:, i:i + 64, j:j + 64, k:k + 64] |= crossed
+    assert crossed.any()
+    torch.testing.assert_close(values[corners], dense[corners])
+    index = torch.cat(asked)
+    assert len(index) == queries
+    # No point is asked twice.
+    assert len(torch.unique(torch.round(index * 1e4), dim=0)) == queries
+
+
+@pytest.mark.parametrize("fn", [_spheres, _plate])
+def test_tracked_grid_gives_the_dense_mesh_with_fewer_queries_than_mise(fn):
+    tracked, tracked_queries = tracked_grid(fn, num_objects=2, resolution0=16, upsampling_steps=2)
+    mise, mise_queries = mise_grid(fn, num_objects=2, resolution0=32, upsampling_steps=1)
+    dense, _ = dense_grid(fn, num_objects=2, resolution=64)
+    assert tracked_queries < mise_queries
+    for i in range(2):
+        a, b = grid_to_mesh(tracked[i]), grid_to_mesh(dense[i])
+        assert a.is_watertight and len(a.faces) == len(b.faces) > 0
+        np.testing.assert_allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0), atol=1e-6)
+
+
+def test_the_band_keeps_a_plate_thinner_than_the_coarse_cells():
+    dense, _ = dense_grid(_plate, num_objects=1, resolution=64)
+    assert (dense > 0).any()
+    tracked, _ = tracked_grid(_plate, num_objects=1, resolution0=16, upsampling_steps=2)
+    torch.testing.assert_close(tracked > 0, dense > 0)
+    without_band, _ = tracked_grid(_plate, num_objects=1, resolution0=16, upsampling_steps=2, band=0.0)
+    assert not (without_band > 0).any()  # what the band is for
+    mise_from_16, _ = mise_grid(_plate, num_objects=1, resolution0=16, upsampling_steps=2)
+    assert not (mise_from_16 > 0).any()
+    # A thin gap through a solid, the same plate with inside and outside swapped, is kept as well.
+    gap = lambda p, o: -_plate(p, o)  # noqa: E731
+    tracked, _ = tracked_grid(gap, num_objects=1, resolution0=16, upsampling_steps=2)
+    torch.testing.assert_close(tracked > 0, dense <= 0)
+
+
+def test_extract_meshes_tracked_makes_the_same_grid_from_half_the_first_resolution():
+    """Objects go to tracked_grid a few at a time (TRACKED_OBJECTS), each with its own field."""
+    meshes, _ = extract_meshes(_spheres, num_objects=5, resolution0=32, upsampling_steps=1, method="tracked")
+    dense, _ = dense_grid(_spheres, num_objects=5, resolution=64)
+    assert [len(m.faces) for m in meshes] == [len(grid_to_mesh(d).faces) for d in dense]
+    assert len({len(m.faces) for m in meshes}) == 5  # five radii, five meshes
+    with pytest.raises(ValueError, match="unknown mesh extraction"):
+        extract_meshes(_spheres, num_objects=1, method="dense")
+
+
+@pytest.mark.parametrize("count", [3, 5000])
+def test_distinct_matches_unique(count):
+    index = torch.randint(0, 4000, (count,), generator=torch.Generator().manual_seed(count))
+    flag = torch.zeros(4000, dtype=torch.bool)
+    assert torch.equal(_distinct(index, flag), torch.unique(index))
+    assert not flag.any()
