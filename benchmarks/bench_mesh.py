@@ -275,5 +275,6 @@ def mise_section(args) -> str:
                      f"{gap:.3f} | {gap_max:.3f} | {floor:.3f} |")
     return "\n".join(lines) + "\n"
 
+
 if __name__ == "__main__":
     run_script(main)

@@ -93,8 +93,8 @@ class Predictor:
         """Objects of one scan, by descending score: one class per object, 3D NMS, a mesh each.
 
         points: (N, >=3) metres, Z up. resolution: mesh grid 32, 64 or 128 cells a side (default
-        the config's, 128), by the weights' mesh extraction (InferenceConfig.mesh_extraction). score_threshold: keep objects whose detection
-        score is above it (DetectedObject).
+        the config's, 128), by the weights' mesh extraction (InferenceConfig.mesh_extraction).
+        score_threshold: keep objects whose detection score is above it (DetectedObject).
         max_points: points fed to the network (default the config's num_points). voxel_size: mesh
         detail in metres, the largest cell along each object's longest side; a small object then gets
         a coarser grid than `resolution`, which stays the finest (default the weights' setting, off

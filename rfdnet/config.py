@@ -17,10 +17,10 @@ from typing import Any
 import yaml
 
 from rfdnet.classes import NUM_CLASSES
-
-MESH_EXTRACTIONS = ("mise", "tracked")  # InferenceConfig.mesh_extraction
 from rfdnet.errors import InputError
 from rfdnet.fileio import write_text
+
+MESH_EXTRACTIONS = ("mise", "tracked")  # InferenceConfig.mesh_extraction
 
 
 FPS_MODES = ("exact", "approximate")
@@ -181,7 +181,7 @@ class InferenceConfig:
     # Not in the paper: ΔR soft-clipped at test as the network was trained (ShapeConfig.align_max_delta,
     # a no-op where that is 0); False: unbounded, Eq. 1 as written.
     clip_align_delta: bool = True
-    mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation")
+    mesh_resolution0: int = 32  # MISE: 32^3 refined twice -> 128^3 (§4 "Implementation"); tracked: from 16^3
     mesh_upsampling_steps: int = 2
     # "mise": Occupancy Networks' MISE, the paper's. Not in the paper, "tracked": the same grid from
     # one refinement more, evaluating only the points the surface needs and refining cells a thin
@@ -201,7 +201,7 @@ class InferenceConfig:
     # Not in the paper: > 0 puts the bottom of each placed box that ends within this many metres of the
     # scan's floor onto the floor, its top kept (rfdnet.geometry.floor), after the mesh fit; 0: off.
     floor_snap_distance: float = 0.0
-    # Not in the paper: > 0 gives each object the coarsest MISE grid (at most resolution0 refined
+    # Not in the paper: > 0 gives each object the coarsest mesh grid (at most resolution0 refined
     # mesh_upsampling_steps times) whose cells along its box's longest side are at most this many
     # metres, so that a bin and a sofa get the same detail per metre; 0: every object the full grid.
     mesh_voxel_size: float = 0.0

@@ -1,7 +1,7 @@
 """Test-time RfD-Net: the detector's proposals to placed meshes, one step per function.
 
 reconstruct runs, for each scene of a batch:
-  3D NMS (detect) -> [box refiner] -> shape codes, z = 0 (shape_codes) -> MISE + marching cubes at
+  3D NMS (detect) -> [box refiner] -> shape codes, z = 0 (shape_codes) -> MISE (or tracked MISE) + marching cubes at
   each class's iso-level -> [mesh fit] -> [floor snap] -> placement by the boxes -> mean distance
   of the object's points to its mesh -> [re-scoring by that agreement, rows sorted again] ->
   [mesh simplification to a bounded error] -> [shape hypotheses from z ~ N(0, I) and the shape
@@ -41,7 +41,7 @@ from rfdnet.timing import NO_TIMER, StageTimer
 
 
 def at_resolution(inference: InferenceConfig, resolution: int | None) -> InferenceConfig:
-    """`inference` with the MISE refinements of its first grid that reach `resolution`^3 (None: as it
+    """`inference` with the refinements of its first mesh grid that reach `resolution`^3 (None: as it
     is). The grid may be refined 0, 1 or 2 times; any other resolution is an InputError."""
     if resolution is None:
         return inference
@@ -72,8 +72,8 @@ def with_method(inference: InferenceConfig, method: str) -> InferenceConfig:
     if check_method(method) == "weights":
         return inference
     return dataclasses.replace(inference, refine_boxes=False, clip_align_delta=False, mesh_threshold=0.5,
-                               mesh_class_thresholds=(), mesh_extraction="mise", mesh_fit_iterations=0, floor_snap_distance=0.0,
-                               mesh_score_distance=0.0, min_box_points=0)
+                               mesh_class_thresholds=(), mesh_extraction="mise", mesh_fit_iterations=0,
+                               floor_snap_distance=0.0, mesh_score_distance=0.0, min_box_points=0)
 
 
 @torch.no_grad()
@@ -201,7 +201,7 @@ def refine_boxes(network: RfDNet, points: Tensor, outputs: dict[str, Tensor], de
 
 
 def upsampling_steps(boxes: np.ndarray, inference: InferenceConfig) -> np.ndarray:
-    """Each object's MISE refinements of the first grid: the config's, or with mesh_voxel_size the
+    """Each object's refinements of the first mesh grid: the config's, or with mesh_voxel_size the
     fewest whose cells along the box's longest side are at most that size (never more than the config's).
 
     boxes: (P, 7) -> (P,) int64 in 0..mesh_upsampling_steps.
@@ -285,11 +285,11 @@ def reconstruct_scene(network: RfDNet, points: Tensor, outputs: dict[str, Tensor
         boxes, encoded = shape_codes(network, points, outputs, b, unique, inference.refine_boxes,
                                      inference.clip_align_delta)
         field = network.decoder_field(encoded["code"][0], decoder_dtype)
-        # Each object's iso-level moved to logit 0, so that one MISE pass at p = 0.5 serves them all.
+        # Each object's iso-level moved to logit 0, so that one extraction at p = 0.5 serves them all.
         levels = mesh_levels(outputs["sem_cls_scores"][b], unique, inference)
     steps = upsampling_steps(boxes, inference)
     meshes: list[trimesh.Trimesh] = [None] * len(unique)  # type: ignore[list-item]
-    for k in np.unique(steps):  # one MISE pass per grid size; one pass for all without a voxel size
+    for k in np.unique(steps):  # one extraction per grid size; one for all without a voxel size
         group = np.flatnonzero(steps == k)
         rows = torch.as_tensor(group)
         group_meshes, _ = extract_meshes(lambda p, o, rows=rows: field(p, rows[o]) - levels[rows[o]], len(group),

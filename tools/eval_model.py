@@ -5,8 +5,8 @@
 
 Writes PREFIX.voc07.json and PREFIX.area.json, the documents `rfdnet evaluate --ap-mode voc07|area`
 writes, plus the seconds the network took (meshes included, scoring not). --mise-start replaces the
-weights' first MISE grid (InferenceConfig.mesh_resolution0); --resolution then counts from it, so
-`--mise-start 64 --resolution 64` evaluates every point of a 64^3 grid.
+weights' first MISE grid (InferenceConfig.mesh_resolution0) and extracts by MISE; --resolution then
+counts from it, so `--mise-start 64 --resolution 64` evaluates every point of a 64^3 grid.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def main() -> None:
     model = load_model(args.weights, precision=args.precision)
     inference = model.inference
     if args.mise_start is not None:
-        inference = dataclasses.replace(inference, mesh_resolution0=args.mise_start)
+        inference = dataclasses.replace(inference, mesh_resolution0=args.mise_start, mesh_extraction="mise")
     inference = at_resolution(inference, args.resolution)
     start = time.perf_counter()
     scores = score_split(model.network, inference, args.data, args.split, args.max_scenes, model.decoder_dtype)

@@ -69,7 +69,7 @@ def main() -> None:
         "```",
         "",
         f"`{weights}` on the {split} split of {data}, {first['counts']['scenes']} scenes, "
-        f"{first['counts']['gt_objects']} ground-truth objects; meshes at {first['resolution']}³ (MISE from 32³).",
+        f"{first['counts']['gt_objects']} ground-truth objects; meshes at {first['resolution']}³.",
         "",
         f"{models_text} Decoder {'float32' if first['precision'] == 'fp32' else first['precision']}. VOC07 is the "
         "11-point AP of RfD-Net's tables; area AP is VoteNet's and mmdetection3d's.",

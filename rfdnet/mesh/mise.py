@@ -1,10 +1,12 @@
-"""Multi-resolution iso-surface extraction (MISE, Occupancy Networks) and marching cubes.
+"""Multi-resolution iso-surface extraction (MISE, Occupancy Networks), tracked MISE, marching cubes.
 
 Occupancy is queried on a grid over the padded canonical cube [-0.55, 0.55]^3. MISE evaluates a
 coarse grid, then refines only cells whose corners disagree about the iso-level; elsewhere a point
 takes the value of a corner of its coarse cell, all of which lie on the same side of the level.
-`dense_grid` evaluates every point and is the reference MISE is tested against. All objects of a
-scene go through the occupancy function together, so a decoder sees big batches.
+Tracked MISE (ours, `tracked_grid`) evaluates, of the refined cells, only the corners the surface
+needs, and looks into cells a thin part may cross. `dense_grid` evaluates every point and is the
+reference both are tested against. The objects of a scene go through the occupancy function
+together (tracked MISE: a few at a time), so a decoder sees big batches.
 """
 
 from __future__ import annotations
@@ -185,7 +187,9 @@ _CORNERS = torch.tensor([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 
 # Logits from the level within which a coarse cell is looked into although its corners agree: a part
 # (or a gap) thinner than the coarse cells shows there as corners close to the level (tracked_grid).
 TRACKING_BAND = 2.0
-TRACKED_OBJECTS = 2  # objects extract_meshes gives tracked_grid at a time
+# Objects extract_meshes gives tracked_grid at a time: its bookkeeping grows with them (a room of 7
+# objects at 128^3 peaked at 791 MB RSS with 2, 940 MB with 4; MISE 632 MB).
+TRACKED_OBJECTS = 2
 
 
 def _distinct(index: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:
@@ -199,9 +203,10 @@ def _distinct(index: torch.Tensor, flag: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _evaluate_flat(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, points: torch.Tensor, chunk: int) -> None:
-    """fn at the flat indices `points` of the (B, R+1, R+1, R+1) grid `values`, written into it
-    and marked in `known`."""
+def _evaluate_flat(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, points: torch.Tensor,
+                   chunk: int) -> None:
+    """fn at the flat indices `points` ((Q,) int64) of the (B, R+1, R+1, R+1) grid `values`,
+    written into it and marked in `known`."""
     size = values.shape[1]
     objects, rest = points // size**3, points % size**3
     index = torch.stack([rest // (size * size), rest // size % size, rest % size], 1)
@@ -216,6 +221,8 @@ def _track_surface(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, l
     values: (B, R+1, R+1, R+1) float32 logits, estimates where `known` (same shape, bool) is False.
     A surface may leave the cells that were refined: a point on the face of an unrefined cell can
     turn out on the other side of the level, and the surface is followed into that cell too.
+    grid_to_mesh pads the grid with 'outside', so an inside point on the grid's border is a corner
+    of a crossed cell as well: those are evaluated first.
     """
     size = values.shape[1]
     cells = torch.zeros_like(known)  # True at the first corner of each cell
@@ -223,9 +230,14 @@ def _track_surface(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, l
     flat_values, flat_known, flat_cells = values.view(-1), known.view(-1), cells.view(-1)
     offsets = (_CORNERS * torch.tensor([size * size, size, 1])).sum(1)  # (8,)
     flag = torch.zeros_like(flat_known)
+    border = torch.ones_like(known)
+    border[:, 1:-1, 1:-1, 1:-1] = False
+    points = (border & (values > level) & ~known).view(-1).nonzero().squeeze(1)
+    _evaluate_flat(fn, values, known, points, chunk)
+    queries = len(points)
     # The first pass takes the cells the estimates cross, found on the whole grid at once.
     pending = F.pad(_active_cells(values, level), (0, 1, 0, 1, 0, 1)).view(-1).nonzero().squeeze(1)
-    queries = 0
+    pending = _distinct(torch.cat([pending, _cells_of(points, offsets, flat_cells)]), flag)
     while len(pending):
         corners = pending.unsqueeze(1) + offsets  # (C, 8)
         inside = flat_values[corners] > level
@@ -236,12 +248,18 @@ def _track_surface(fn: OccupancyFn, values: torch.Tensor, known: torch.Tensor, l
         points = _distinct(points, flag)
         _evaluate_flat(fn, values, known, points, chunk)
         queries += len(points)
-        # Only cells with a corner just evaluated can have changed. A corner minus an offset that
-        # wraps into another row or object lands on index R of some axis, which starts no cell.
-        touched = (points.unsqueeze(1) - offsets).reshape(-1)
-        touched = touched[touched >= 0]
-        pending = _distinct(touched[flat_cells[touched]], flag)
+        # Only cells with a corner just evaluated can have changed.
+        pending = _distinct(_cells_of(points, offsets, flat_cells), flag)
     return queries
+
+
+def _cells_of(points: torch.Tensor, offsets: torch.Tensor, cells: torch.Tensor) -> torch.Tensor:
+    """The cells (flat first corners, with repeats) that have one of `points` (Q,) as a corner.
+    A point minus an offset that wraps into another row or object lands on index R of some axis,
+    which starts no cell (`cells` False there)."""
+    touched = (points.unsqueeze(1) - offsets).reshape(-1)
+    touched = touched[touched >= 0]
+    return touched[cells[touched]]
 
 
 def tracked_grid(
@@ -261,7 +279,7 @@ def tracked_grid(
     values so far show crossed gets its unknown corners evaluated, until each crossed cell has all
     its corners known. Marching cubes reads crossed cells alone, so a mesh is cut from evaluated
     values only; the estimates decide nothing but which cells are looked at. At every step but the
-    last (the only one when there is one), a coarse cell whose corners agree but come within `band`
+    last (at the single step when upsampling_steps is 1), a coarse cell whose corners agree but come within `band`
     logits of the level (a thin part, or a thin gap, may pass between them) gets one query at its
     centre, and is followed from there if that crosses.
     On the shipped weights' fields that is fewer queries than mise_grid from a grid twice as fine,
@@ -304,9 +322,11 @@ def extract_meshes(
     2**upsampling_steps cells; -> (meshes, queries). method: "mise" (Occupancy Networks', the
     paper's) from resolution0, or "tracked" (tracked_grid) from a grid half as fine.
     timer: gets the stages "decoder queries" and "marching cubes", and the count of queries."""
+    if method not in ("mise", "tracked"):
+        raise ValueError(f"unknown mesh extraction {method!r}")
+    if method == "tracked" and resolution0 % 2:
+        raise ValueError(f"tracked extraction starts from resolution0 / 2; resolution0 must be even, got {resolution0}")
     with timer.stage("decoder queries"):
-        if method not in ("mise", "tracked"):
-            raise ValueError(f"unknown mesh extraction {method!r}")
         if method == "tracked":
             # A few objects at a time: the bookkeeping of a 129^3 grid is some 100 MB an object.
             grids, queries = [], 0

@@ -6,7 +6,7 @@ ShapeConfig.align_to_unit_box); skip propagation encodes them with the proposal 
 codes (or Table 7's variants, ShapeConfig.skip_propagation); the probabilistic decoder predicts occupancy of the
 assigned ground-truth shape's queries (L_shape, Eq. 3). Optionally (not in the paper,
 ShapeConfig.box_refinement) a box refiner regresses a residual of each box from its cluster's
-points. Test time (3D NMS in place of the dropout, z = 0, MISE, placement) is rfdnet.pipeline.
+points. Test time (3D NMS in place of the dropout, z = 0, mesh extraction, placement) is rfdnet.pipeline.
 """
 
 from __future__ import annotations

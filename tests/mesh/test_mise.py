@@ -105,27 +105,43 @@ def _recording(fn):
     return recorded, asked
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
-def test_tracked_grid_knows_every_corner_of_every_crossed_cell(seed):
-    """The invariant marching cubes needs: each cell the result's values cross has its 8 corners
-    evaluated, with fn's own values, so the mesh is the dense grid's there."""
+@pytest.mark.parametrize("seed, resolution0, steps", [(0, 8, 3), (1, 8, 3), (2, 16, 2), (3, 8, 1), (4, 16, 1)])
+def test_tracked_grid_knows_every_corner_of_every_crossed_cell(seed, resolution0, steps):
+    """The invariant marching cubes needs: each cell the result's values cross, on the grid padded
+    with 'outside' as grid_to_mesh pads it, has its corners evaluated, with fn's own values, so the
+    mesh is the dense grid's there. A single step is the band's only one."""
     fn, asked = _recording(_blobs(seed))
-    values, queries = tracked_grid(fn, num_objects=3, resolution0=8, upsampling_steps=3)
-    dense, _ = dense_grid(_blobs(seed), num_objects=3, resolution=64)
-    inside = (values > 0).float().unsqueeze(1)
-    pooled = torch.nn.functional.avg_pool3d(inside, 2, 1).squeeze(1)
+    values, queries = tracked_grid(fn, num_objects=3, resolution0=resolution0, upsampling_steps=steps)
+    resolution = resolution0 * 2**steps
+    dense, _ = dense_grid(_blobs(seed), num_objects=3, resolution=resolution)
+    padded = torch.nn.functional.pad(values, (1, 1, 1, 1, 1, 1), value=-1e3)
+    pooled = torch.nn.functional.avg_pool3d((padded > 0).float().unsqueeze(1), 2, 1).squeeze(1)
     crossed = (pooled > 0) & (pooled < 1)
-    corners = torch.zeros_like(values, dtype=torch.bool)
+    corners = torch.zeros_like(padded, dtype=torch.bool)
     for i in (0, 1):
         for j in (0, 1):
             for k in (0, 1):
-                corners[:, i:i + 64, j:j + 64, k:k + 64] |= crossed
+                corners[:, i:i + resolution + 2, j:j + resolution + 2, k:k + resolution + 2] |= crossed
+    corners = corners[:, 1:-1, 1:-1, 1:-1]
     assert crossed.any()
     torch.testing.assert_close(values[corners], dense[corners])
     index = torch.cat(asked)
     assert len(index) == queries
     # No point is asked twice.
     assert len(torch.unique(torch.round(index * 1e4), dim=0)) == queries
+
+
+def test_tracked_grid_evaluates_inside_points_on_the_border():
+    """A sphere the grid's border cuts: its inside border points are corners of cells crossed
+    against grid_to_mesh's padding."""
+    big = lambda p, o: 40.0 * (0.6 - torch.linalg.norm(p, dim=1))  # noqa: E731
+    values, _ = tracked_grid(big, num_objects=1, resolution0=8, upsampling_steps=2)
+    dense, _ = dense_grid(big, num_objects=1, resolution=32)
+    border = torch.ones_like(dense, dtype=torch.bool)
+    border[:, 1:-1, 1:-1, 1:-1] = False
+    inside = border & (dense > 0)
+    assert inside.any()
+    torch.testing.assert_close(values[inside], dense[inside])
 
 
 @pytest.mark.parametrize("fn", [_spheres, _plate])
@@ -136,8 +152,9 @@ def test_tracked_grid_gives_the_dense_mesh_with_fewer_queries_than_mise(fn):
     assert tracked_queries < mise_queries
     for i in range(2):
         a, b = grid_to_mesh(tracked[i]), grid_to_mesh(dense[i])
-        assert a.is_watertight and len(a.faces) == len(b.faces) > 0
-        np.testing.assert_allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0), atol=1e-6)
+        assert a.is_watertight and len(a.faces) > 0
+        np.testing.assert_array_equal(a.faces, b.faces)
+        np.testing.assert_allclose(a.vertices, b.vertices, atol=1e-6)
 
 
 def test_the_band_keeps_a_plate_thinner_than_the_coarse_cells():
@@ -165,9 +182,10 @@ def test_extract_meshes_tracked_makes_the_same_grid_from_half_the_first_resoluti
         extract_meshes(_spheres, num_objects=1, method="dense")
 
 
-@pytest.mark.parametrize("count", [3, 5000])
-def test_distinct_matches_unique(count):
+@pytest.mark.parametrize("count", [3, 5000])  # sorting, then marking the scratch grid
+def test_distinct_gives_each_index_once_in_order(count):
     index = torch.randint(0, 4000, (count,), generator=torch.Generator().manual_seed(count))
+    index = torch.cat([index, index[:2], torch.tensor([0, 3999, 0])])
     flag = torch.zeros(4000, dtype=torch.bool)
-    assert torch.equal(_distinct(index, flag), torch.unique(index))
+    assert _distinct(index, flag).tolist() == sorted(set(index.tolist()))
     assert not flag.any()
