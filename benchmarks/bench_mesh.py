@@ -241,7 +241,7 @@ def mise_section(args) -> str:
         f"{sc.decoder_blocks} CBN blocks, folded eval path, float32), each at the weights' iso-level of its class "
         f"({', '.join(f'{n} {t}' for n, t in zip(CLASS_NAMES, inference.class_thresholds()))}). "
         f"MISE (Occupancy Networks', the paper's) starts from {inference.mesh_resolution0}³; tracked MISE "
-        f"(`rfdnet.mesh.mise.tracked_grid`, what the shipped weights run) from {inference.mesh_resolution0 // 2}³ and "
+        f"(`rfdnet.mesh.mise.tracked_grid`, ours, `mesh_extraction: tracked`) from {inference.mesh_resolution0 // 2}³ and "
         "evaluates only the corners of the cells the surface crosses, looking into cells whose corners come within "
         f"{TRACKING_BAND:g} logits of the level at every step but the last. Seconds include marching cubes; they "
         "move by 10-20% between runs on a shared machine (`docs/results/speed.md` times whole predictions). IoU: the "

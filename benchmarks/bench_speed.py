@@ -179,7 +179,7 @@ def main() -> None:
         f"{DEFAULT_SCORE_THRESHOLD}), which is what the time follows.",
         "",
         "Each room runs with MISE from 32³ (Occupancy Networks', the paper's and the path before tracked MISE) and "
-        "with tracked MISE from 16³ (`rfdnet.mesh.mise.tracked_grid`, what the shipped weights run), alternately.",
+        "with tracked MISE from 16³ (`rfdnet.mesh.mise.tracked_grid`, ours, `mesh_extraction: tracked`), alternately.",
         "",
         "| room seed | ground-truth objects | objects meshed | 64³ MISE s | 64³ tracked s | speed-up "
         "| 128³ MISE s | 128³ tracked s | speed-up |",

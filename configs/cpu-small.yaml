@@ -37,6 +37,5 @@ shape:
 # weights of this network (the paper's: 0.5 for all): balanced training queries make thin furniture
 # thick at 0.5. The shipped weights carry their own (recipes/rfdnet-synth/completion-mixed3000.yaml).
 inference:
-  mesh_extraction: tracked               # ours (rfdnet.mesh.mise.tracked_grid; paper: mise)
   mesh_threshold: 0.65
   mesh_class_thresholds: [0.85, 0.65, 0.4, 0.6, 0.65, 0.5, 0.65, 0.65]   # table chair bookshelf sofa trash_bin cabinet display bathtub

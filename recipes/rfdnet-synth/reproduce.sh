@@ -105,7 +105,7 @@ rfdnet train --config $R/completion-mixed1500.yaml --stage completion --init run
 rfdnet export-weights runs/completion-mixed1500/last.pt --out runs/completion-mixed1500-tc-fit-score-floor.safetensors --mesh-threshold 0.65 --class-mesh-thresholds 0.85,0.7,0.5,0.65,0.7,0.6,0.5,0.65 --mesh-fit-iterations 15 --mesh-score-distance 0.04 --floor-snap-distance 0.1
 rfdnet train --config $R/completion-mixed3000.yaml --stage completion --init runs/completion-mixed1500-tc-fit-score-floor.safetensors --data data/mixed3000 --out runs/completion-mixed3000 --device cpu
 # The test-time settings of completion-mixed3000.yaml's inference section:
-rfdnet export-weights runs/completion-mixed3000/last.pt --out runs/rfdnet-synth.safetensors --mesh-threshold 0.65 --class-mesh-thresholds 0.85,0.7,0.5,0.65,0.7,0.6,0.5,0.65 --mesh-fit-iterations 15 --mesh-score-distance 0.04 --floor-snap-distance 0.1 --mesh-extraction tracked
+rfdnet export-weights runs/completion-mixed3000/last.pt --out runs/rfdnet-synth.safetensors --mesh-threshold 0.65 --class-mesh-thresholds 0.85,0.7,0.5,0.65,0.7,0.6,0.5,0.65 --mesh-fit-iterations 15 --mesh-score-distance 0.04 --floor-snap-distance 0.1
 
 # --- Scores on the held-out test split (mixed150's 15 test rooms), and their page ------------------
 python tools/eval_model.py --weights runs/rfdnet-synth.safetensors --data data/mixed150 --split test --precision fp32 --out-prefix docs/results/eval/rfdnet-synth-mixed150-test
