@@ -118,6 +118,8 @@ TRAINING = {
                            "warped, the walking camera's noise, range, height and views, the room's crowding and "
                            "up to half its objects off the walls at any heading, drawn per room; "
                            "recipes/generalize/joint-randomized.yaml)", Factors(MIXED), home="mixed"),
+    "control": Training("the control of `randomized`: the same joint stage on 576 plain mixed rooms (`rfdnet synth` "
+                        "without --randomize, same seed and sizes)", Factors(MIXED), home="mixed"),
 }
 
 
