@@ -59,6 +59,25 @@ def test_voxel_size_picks_between_the_grids_and_keeps_object_order(model_and_sca
         np.testing.assert_allclose(obj.mesh.bounds.mean(0)[:2], obj.box[:2], atol=0.06)
 
 
+def test_predict_extracts_meshes_as_the_weights_say(model_and_scan, monkeypatch, one_thread):
+    """InferenceConfig.mesh_extraction reaches extract_meshes; --method paper gives MISE."""
+    import dataclasses
+
+    model, points = model_and_scan
+    asked = []
+    real = pipeline.extract_meshes
+    monkeypatch.setattr(pipeline, "extract_meshes", lambda *a, **k: asked.append(k["method"]) or real(*a, **k))
+    stored = model.network.config.inference
+    try:
+        model.network.config.inference = dataclasses.replace(stored, mesh_extraction="tracked")
+        tracked = model.predict(points, resolution=64)
+        model.predict(points, resolution=64, method="paper")
+    finally:
+        model.network.config.inference = stored
+    assert asked == ["tracked", "mise"]
+    assert tracked and all(o.mesh.is_watertight for o in tracked if o.mesh is not None)
+
+
 @pytest.mark.parametrize("value", ["0", "-0.01", "nan", "inf", "fine"])
 def test_infer_refuses_a_bad_voxel_size_in_one_line(tmp_path, capsys, value):
     with pytest.raises(SystemExit) as exit_info:
