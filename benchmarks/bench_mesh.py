@@ -43,7 +43,7 @@ from rfdnet.data.scene import load_scene, read_split, scene_path
 from rfdnet.data.synth.dataset import SynthConfig, generate_scene
 from rfdnet.data.synth.furniture import ProceduralSource
 from rfdnet.errors import ArgumentParser, InputError, run_script
-from rfdnet.model.precision import cpu_description, cpu_has_amx_bf16
+from rfdnet.model.precision import cpu_description, cpu_flags
 from rfdnet.fileio import write_text
 from rfdnet.eval.reconstruction import voxel_iou
 from rfdnet.geometry.transforms import QUERY_BOUND, canonical_mesh
@@ -168,7 +168,7 @@ def mise_section(args) -> str:
     network = load_weights(args.weights).eval()
     sc, inference = network.config.shape, network.config.inference
     # bfloat16 runs where the CPU has the instructions; elsewhere oneDNN emulates it, far slower.
-    with_bf16 = cpu_has_amx_bf16() or "avx512_bf16" in Path("/proc/cpuinfo").read_text()
+    with_bf16 = bool({"amx_bf16", "avx512_bf16"} & cpu_flags())
 
     fields, low_fields = [], []  # (field fn, number of objects), float32 and bfloat16 decoder
     for index, scene_id in enumerate(read_split(args.data, "test")[:args.scenes]):

@@ -20,6 +20,7 @@ import torch.nn.functional as F
 import trimesh
 from skimage.measure import marching_cubes
 
+from rfdnet.config import MESH_EXTRACTIONS
 from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.timing import NO_TIMER, StageTimer
 
@@ -279,9 +280,9 @@ def tracked_grid(
     values so far show crossed gets its unknown corners evaluated, until each crossed cell has all
     its corners known. Marching cubes reads crossed cells alone, so a mesh is cut from evaluated
     values only; the estimates decide nothing but which cells are looked at. At every step but the
-    last (at the single step when upsampling_steps is 1), a coarse cell whose corners agree but come within `band`
-    logits of the level (a thin part, or a thin gap, may pass between them) gets one query at its
-    centre, and is followed from there if that crosses.
+    last (at the single step when upsampling_steps is 1), a coarse cell whose corners agree but come
+    within `band` logits of the level (a thin part, or a thin gap, may pass between them) gets one
+    query at its centre, and is followed from there if that crosses.
     On the shipped weights' fields that is fewer queries than mise_grid from a grid twice as fine,
     and a mesh closer to the dense grid's (docs/results/mesh.md).
     """
@@ -322,13 +323,13 @@ def extract_meshes(
     2**upsampling_steps cells; -> (meshes, queries). method: "mise" (Occupancy Networks', the
     paper's) from resolution0, or "tracked" (tracked_grid) from a grid half as fine.
     timer: gets the stages "decoder queries" and "marching cubes", and the count of queries."""
-    if method not in ("mise", "tracked"):
+    if method not in MESH_EXTRACTIONS:
         raise ValueError(f"unknown mesh extraction {method!r}")
     if method == "tracked" and resolution0 % 2:
         raise ValueError(f"tracked extraction starts from resolution0 / 2; resolution0 must be even, got {resolution0}")
     with timer.stage("decoder queries"):
         if method == "tracked":
-            # A few objects at a time: the bookkeeping of a 129^3 grid is some 100 MB an object.
+            # A few objects at a time (TRACKED_OBJECTS): the bookkeeping grows with them.
             grids, queries = [], 0
             for start in range(0, num_objects, TRACKED_OBJECTS):
                 n = min(TRACKED_OBJECTS, num_objects - start)

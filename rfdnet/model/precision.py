@@ -22,13 +22,22 @@ PRECISIONS = ("auto", "fp32", "bf16")
 
 
 @functools.lru_cache(maxsize=1)
-def cpu_has_amx_bf16() -> bool:
-    """Whether this CPU reports AMX bfloat16 tiles (Linux /proc/cpuinfo; False where unreadable)."""
+def _cpuinfo() -> tuple[str, ...]:
+    """The lines of Linux's /proc/cpuinfo; none where it is unreadable."""
     try:
-        text = Path("/proc/cpuinfo").read_text()
+        return tuple(Path("/proc/cpuinfo").read_text().splitlines())
     except OSError:
-        return False
-    return any(line.startswith("flags") and "amx_bf16" in line.split() for line in text.splitlines())
+        return ()
+
+
+def cpu_flags() -> frozenset[str]:
+    """The instruction-set flags this CPU reports (/proc/cpuinfo); empty where unreadable."""
+    return frozenset(next((line.split(":", 1)[1].split() for line in _cpuinfo() if line.startswith("flags")), []))
+
+
+def cpu_has_amx_bf16() -> bool:
+    """Whether this CPU reports AMX bfloat16 tiles (False where /proc/cpuinfo is unreadable)."""
+    return "amx_bf16" in cpu_flags()
 
 
 def cpu_description() -> str:
@@ -37,13 +46,11 @@ def cpu_description() -> str:
     that is unreadable."""
     import platform
 
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
+    if not _cpuinfo():
         return platform.machine()
-    model = next((line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")),
+    model = next((line.split(":", 1)[1].strip() for line in _cpuinfo() if line.startswith("model name")),
                  platform.machine())
-    flags = set(next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), []))
+    flags = cpu_flags()
     extensions = ["AMX" if "amx_bf16" in flags else "no AMX"]
     if "avx512f" in flags:
         extensions.append("AVX-512 with bf16" if "avx512_bf16" in flags else "AVX-512")
