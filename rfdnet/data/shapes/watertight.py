@@ -1,11 +1,15 @@
 """A watertight solid from any triangle soup in the canonical frame (Occupancy Networks' role, on CPU).
 
 CAD models are open, self-intersecting, doubled and inconsistently oriented, so neither ray parity
-nor winding numbers give a usable inside. This builds a signed distance grid instead:
+nor winding numbers alone give a usable inside. This builds a signed distance grid instead:
 
 1. the exact unsigned distance to the triangles at the grid points near the surface;
 2. a coarse flood fill of the outside from the grid border through points farther than
    `close_radius` voxels from the surface: gaps and holes narrower than about twice that stay shut;
+   where a larger hole lets the flood in (a box face missing one of its two triangles), points whose
+   generalized winding number (Jacobson et al. 2013, libigl's fast version) over the mesh, its
+   duplicates removed and each connected part's winding made consistent and outward, exceeds 1/2
+   are inside all the same: the winding number sees a hole as the fraction of the view it takes;
 3. the sign of the points near the surface by growing the coarse inside and outside labels one
    grid edge at a time, never across an edge that a ray test finds crossing a triangle, so the
    zero level sits on the original surface to sub-voxel accuracy (no voxel rounding, no offset);
@@ -16,13 +20,15 @@ nor winding numbers give a usable inside. This builds a signed distance grid ins
 
 Voxelise-fill-remesh with a binary solid puts the surface up to a voxel outside the original: on
 broken test solids 3-7% of `sample_shape`'s occupancy labels come out wrong at 128^3, against
-0.5-1.1% here (benchmarks/bench_shapes.py, docs/results/shapes.md).
+0.5-1.1% here (benchmarks/bench_shapes.py, docs/results/shapes.md). Damage of each kind and size
+against the true solid: benchmarks/bench_damage.py, docs/results/damaged_meshes.md.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import igl
 import manifold3d
 import numpy as np
 import trimesh
@@ -44,6 +50,7 @@ class WatertightConfig:
     close_radius: float = 2.0        # voxels; holes and gaps up to about twice this are closed
     sheet_half_thickness: float = 1.0  # voxels each side of an open sheet
     target_faces: int = 10_000       # the stored ground-truth mesh (Occupancy Networks used ~10K)
+    winding_number: bool = True      # step 2's winding-number inside (False: the flood fill alone)
     seed: int = 0                    # surface sampling for the nearest-triangle search
 
 
@@ -114,13 +121,16 @@ def signed_distance_grid(mesh: trimesh.Trimesh, config: WatertightConfig = Water
     udf[exact] = _exact_distance(mesh.triangles, tree, sample_faces, grid.points(exact))
 
     labels = _coarse_labels(udf.reshape(grid.shape) > config.close_radius * h)
-    sheet_faces = _sign_near_surface(mesh, grid, udf, labels)
+    if config.winding_number:
+        labels[_inside_by_winding_number(mesh, grid, labels)] = -1
+    sheet_faces, sheet_points = _sign_near_surface(mesh, grid, udf, labels)
 
     field = np.where(labels > 0, 1.0, -1.0) * np.minimum(udf, band_radius)
     if len(sheet_faces):
         slab = (config.sheet_half_thickness + 1.5) * h
         near = band[udf[band] <= slab]
-        field[near] = np.minimum(field[near], _sheet_distance(mesh, sheet_faces, grid.points(near), slab, h, rng)
+        field[near] = np.minimum(field[near], _sheet_distance(mesh, sheet_faces, sheet_points,
+                                                                      grid.points(near), slab, h, rng)
                                  - config.sheet_half_thickness * h)
     field = field.reshape(grid.shape).astype(np.float32)
     field[[0, -1]] = field[:, [0, -1]] = band_radius
@@ -207,14 +217,40 @@ def _coarse_labels(free: np.ndarray) -> np.ndarray:
     return labels.reshape(-1)
 
 
-def _sign_near_surface(mesh: trimesh.Trimesh, grid: _Grid, udf: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """Label the unlabelled points near the surface in place; return the indices of sheet faces.
+def _inside_by_winding_number(mesh: trimesh.Trimesh, grid: _Grid, labels: np.ndarray) -> np.ndarray:
+    """The flood's outside points (labels > 0) within the mesh's box whose generalized winding
+    number exceeds 1/2. -> (K,) flat grid indices.
+
+    The winding number needs outward triangles: duplicates go (a face and its flipped copy would
+    cancel), then each connected part gets one orientation, the one that gives it positive volume.
+    """
+    oriented = mesh.copy()
+    oriented.update_faces(oriented.unique_faces())
+    if oriented.is_watertight:  # closed: no hole for the flood to come through
+        return np.zeros(0, dtype=np.int64)
+    trimesh.repair.fix_normals(oriented, multibody=True)
+    candidates = np.flatnonzero(labels > 0)
+    points = grid.points(candidates)
+    low, high = oriented.bounds
+    within = np.all((points >= low) & (points <= high), axis=1)
+    candidates, points = candidates[within], points[within]
+    if not len(candidates):
+        return candidates
+    winding = igl.fast_winding_number(np.ascontiguousarray(oriented.vertices, dtype=np.float64),
+                                      np.ascontiguousarray(oriented.faces, dtype=np.int64),
+                                      np.ascontiguousarray(points, dtype=np.float64))
+    return candidates[winding > 0.5]
+
+
+def _sign_near_surface(mesh: trimesh.Trimesh, grid: _Grid, udf: np.ndarray, labels: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Label the unlabelled points near the surface in place; return where sheets are crossed.
 
     Inside and outside grow together one grid edge per step, never across an edge that crosses a
     triangle (a ray test, only where the edge comes within a voxel of the surface), so each side
     keeps its own near-surface points even where a hole lets the other in. Points no label reaches
     are enclosed by the surface (thin solid parts): inside. Faces crossed by an edge with outside
-    at both ends are sheets.
+    at both ends are sheets: their faces and crossing points come back.
     """
     h = grid.spacing
     n = grid.resolution + 1
@@ -249,7 +285,7 @@ def _sign_near_surface(mesh: trimesh.Trimesh, grid: _Grid, udf: np.ndarray, labe
         labels[idx[first]] = lab[first]
         frontier = idx[first]
     labels[labels == 0] = -1
-    return _sheet_faces(intersector, grid, udf, labels)
+    return _sheet_crossings(intersector, grid, udf, labels)
 
 
 def _has_unlabelled_neighbour(index: np.ndarray, labels: np.ndarray, shape: tuple[int, int, int]) -> np.ndarray:
@@ -264,12 +300,14 @@ def _has_unlabelled_neighbour(index: np.ndarray, labels: np.ndarray, shape: tupl
 
 def _edges_crossed(intersector, origins: np.ndarray, step: np.ndarray, h: float, near: np.ndarray,
                    return_faces: bool = False):
-    """Whether the grid edge origin -> origin + h * step crosses a triangle. -> (E,) bool [, (E,) face].
+    """Whether the grid edge origin -> origin + h * step crosses a triangle. -> (E,) bool [, (E,) face,
+    (E, 3) where].
 
     Only edges with an end within a voxel of the surface can cross it; the rest skip the ray test.
     """
     crossed = np.zeros(len(origins), dtype=bool)
     faces = np.full(len(origins), -1)
+    where = np.zeros((len(origins), 3))
     test = np.flatnonzero(near <= h)
     if len(test):
         directions = np.broadcast_to(step.astype(np.float64), (len(test), 3))
@@ -279,33 +317,43 @@ def _edges_crossed(intersector, origins: np.ndarray, step: np.ndarray, h: float,
         close = along <= h * (1 + 1e-9)
         crossed[test[hit_rays[close]]] = True
         faces[test[hit_rays[close]]] = hit_faces[close]
-    return (crossed, faces) if return_faces else crossed
+        where[test[hit_rays[close]]] = hit_locs[close]
+    return (crossed, faces, where) if return_faces else crossed
 
 
-def _sheet_faces(intersector, grid: _Grid, udf: np.ndarray, labels: np.ndarray) -> np.ndarray:
-    """Faces crossed by a grid edge whose two ends are both outside. -> (S,) face indices."""
+def _sheet_crossings(intersector, grid: _Grid, udf: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Faces crossed by a grid edge whose two ends are both outside, and the crossing points.
+    -> (S,) face indices, (C, 3) points."""
     h = grid.spacing
     n = grid.resolution + 1
     near = np.flatnonzero((udf <= h) & (labels > 0))
     ijk = np.stack(np.unravel_index(near, grid.shape), axis=1)
-    found = []
+    found, points = [], [np.zeros((0, 3))]
     for step in _NEIGHBOURS[::2]:  # +x, +y, +z: each edge once
         nb = ijk + step
         ok = np.all(nb < n, axis=1)
         src, dst = near[ok], np.ravel_multi_index(nb[ok].T, grid.shape)
         both = labels[dst] > 0
         src, dst = src[both], dst[both]
-        crossed, faces = _edges_crossed(intersector, grid.points(src), step, h,
-                                        np.minimum(udf[src], udf[dst]), return_faces=True)
+        crossed, faces, where = _edges_crossed(intersector, grid.points(src), step, h,
+                                               np.minimum(udf[src], udf[dst]), return_faces=True)
         found.append(faces[crossed])
-    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+        points.append(where[crossed])
+    return (np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)), np.concatenate(points)
 
 
-def _sheet_distance(mesh: trimesh.Trimesh, sheet_faces: np.ndarray, points: np.ndarray, upper: float, h: float,
-                    rng: np.random.Generator) -> np.ndarray:
-    """Distance from points to the nearest sheet face, exact below `upper`, else `upper`. -> (M,)."""
+def _sheet_distance(mesh: trimesh.Trimesh, sheet_faces: np.ndarray, crossings: np.ndarray, points: np.ndarray,
+                    upper: float, h: float, rng: np.random.Generator) -> np.ndarray:
+    """Distance from points to the sheets, exact below `upper`, else `upper`. -> (M,).
+
+    A sheet is the part of a sheet face within two voxels of where outside-outside edges cross it:
+    a large triangle can be a sheet at one end (by an open rim) and a wall with inside behind it
+    elsewhere, where it must not thicken.
+    """
     sheets = trimesh.Trimesh(mesh.vertices, mesh.faces[sheet_faces], process=False)
     samples, sample_faces = _surface_samples(sheets, spacing=0.5 * h, rng=rng)
+    near_crossing = np.isfinite(cKDTree(crossings).query(samples, distance_upper_bound=2 * h)[0])
+    samples, sample_faces = samples[near_crossing], sample_faces[near_crossing]
     tree = cKDTree(samples)
     dist, _ = tree.query(points, k=1, distance_upper_bound=upper)
     near = np.isfinite(dist)

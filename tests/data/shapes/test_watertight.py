@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -59,18 +61,46 @@ def test_inverted_duplicated_closed_parts_are_united():
     assert out.contains([[0.0, 0.0, 0.0], [0.35, 0.0, 0.0]]).all()
 
 
-def test_open_box_becomes_a_thin_walled_cup():
-    # A box without its top face: the inside is reachable from outside, so its walls are sheets.
+def open_box() -> trimesh.Trimesh:
+    """A unit box without its top face."""
     box = trimesh.creation.box((1.0, 1.0, 1.0))
-    keep = box.face_normals[:, 2] < 0.5
-    cup = trimesh.Trimesh(box.vertices, box.faces[keep], process=False)
-    config = COARSE
-    out = make_watertight(cup, config)
+    return trimesh.Trimesh(box.vertices, box.faces[box.face_normals[:, 2] < 0.5], process=False)
+
+
+def test_box_missing_a_face_stays_a_solid_box():
+    # The flood comes in through the missing face, but inside the box the rest of the surface fills
+    # more than half the view: a winding number above 1/2.
+    out = make_watertight(open_box(), COARSE)
+    assert out.is_watertight
+    assert out.contains([[0.0, 0.0, 0.0], [0.0, 0.0, 0.45]]).all()
+    assert out.volume == pytest.approx(1.0, rel=0.05)
+
+
+def test_without_the_winding_number_an_open_box_is_a_thin_walled_cup():
+    config = dataclasses.replace(COARSE, winding_number=False)
+    out = make_watertight(open_box(), config)
     assert out.is_watertight
     assert not out.contains([[0.0, 0.0, 0.0]])[0]
     h = 2 * config.bound / config.resolution
     wall_area = 5.0
     assert out.volume == pytest.approx(wall_area * 2 * config.sheet_half_thickness * h, rel=0.25)
+
+
+def test_table_top_missing_one_triangle_keeps_its_slab():
+    # The commonest CAD hole: a box-shaped slab whose top face lost one of its two triangles.
+    top = trimesh.creation.box((1.0, 0.7, 0.06))
+    top.apply_translation((0, 0, 0.4))
+    up = np.flatnonzero(top.face_normals[:, 2] > 0.99)
+    holed = trimesh.Trimesh(top.vertices, np.delete(top.faces, up[0], axis=0), process=False)
+    legs = [trimesh.creation.box((0.07, 0.07, 0.86)) for _ in range(4)]
+    for leg, (x, y) in zip(legs, [(-0.44, -0.3), (-0.44, 0.3), (0.44, -0.3), (0.44, 0.3)]):
+        leg.apply_translation((x, y, -0.05))
+    truth = trimesh.boolean.union([top, *legs], engine="manifold")
+    out = make_watertight(trimesh.util.concatenate([holed, *legs]))  # the import's 128^3
+    points = np.random.default_rng(0).uniform(-0.55, 0.55, (50_000, 3))
+    clear = np.abs(trimesh.proximity.signed_distance(truth, points)) > 0.01
+    inside, expected = out.contains(points[clear]), truth.contains(points[clear])
+    assert (inside & expected).sum() / (inside | expected).sum() > 0.98
 
 
 def test_single_sheet_becomes_a_slab():
