@@ -240,7 +240,8 @@ def report(lib: Path, catalogs: list[Path], md_path: Path, png_path: Path) -> st
                       f"`{LOG_FILE}`): {', '.join(retried)}."]
     lines.append("")
 
-    seconds = np.array([e["seconds"] for e in entries])
+    last_ok = {r["id"]: r["seconds"] for r in log if r["status"] == "ok"}  # the attempt whose files are kept
+    seconds = np.array([last_ok[e["id"]] for e in entries])
     faces = np.array([e["faces"] for e in entries])
     box = np.array([e["box_change"] for e in entries])
     inputs = np.array([e["input_faces"] for e in entries])

@@ -10,7 +10,8 @@ shapes/<id>.npz/.ply  occupancy + surface samples and the watertight mesh (DESIG
 Each model is loaded in canonical axes by its source, fitted to the unit box, made watertight
 (`watertight.make_watertight`), fitted again and sampled like procedural shapes. Imports are
 parallel and resumable: a shape whose files exist is skipped unless `force`; a model that fails is
-recorded with its reason and the run goes on.
+recorded with its reason and the run goes on. Everything but the log is a function of the inputs:
+a run killed at any point and run again leaves the same bytes as one that was never stopped.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from rfdnet.data.shapes.canonical import fit_unit_box
 from rfdnet.data.shapes.watertight import WatertightConfig, make_watertight
 from rfdnet.data.synth.sources import ObjectShape
 from rfdnet.errors import InputError
-from rfdnet.fileio import write_text
+from rfdnet.fileio import remove_temporaries, write_text
 
 INDEX_FILE = "index.json"
 ERRORS_FILE = "errors.json"
@@ -100,7 +101,6 @@ def kind_of(class_id: int, name: str) -> str:
 
 def process_model(item: ModelItem, config: ImportConfig = ImportConfig()) -> tuple[trimesh.Trimesh, ShapeSamples, dict]:
     """Load, canonicalise, make watertight and sample one model. -> (mesh, samples, index entry)."""
-    start = time.perf_counter()
     raw = item.load()
     unit, extents = fit_unit_box(raw)
     solid, solid_extents = fit_unit_box(make_watertight(unit, config.watertight))
@@ -125,7 +125,6 @@ def process_model(item: ModelItem, config: ImportConfig = ImportConfig()) -> tup
         # How far the watertight solid's box strayed from the model's before the refit (sheets add
         # their thickness; lost thin parts take theirs away).
         "box_change": round(float(np.abs(solid_extents - 1.0).max()), 4),
-        "seconds": round(time.perf_counter() - start, 2),
     }
     return solid, samples, entry
 
@@ -147,7 +146,8 @@ def _import_one(item: ModelItem, root: str, config: ImportConfig) -> dict:
     try:
         solid, samples, entry = process_model(item, config)
         save_shape(root, item.shape_id, samples, solid)
-        return {"id": item.shape_id, "status": "ok", "entry": entry, "seconds": entry["seconds"]}
+        return {"id": item.shape_id, "status": "ok", "entry": entry,
+                "seconds": round(time.perf_counter() - start, 2)}
     except Exception as exc:  # a broken model must never stop the run
         reason = f"{exc.__class__.__name__}: {exc}".strip().splitlines()[0][:300]
         return {"id": item.shape_id, "status": "error", "reason": reason,
@@ -179,6 +179,9 @@ def import_library(
             and (shapes / f"{i.shape_id}.npz").is_file() and (shapes / f"{i.shape_id}.ply").is_file()}
     todo = [i for i in items if i.shape_id not in done]
     root.mkdir(parents=True, exist_ok=True)
+    for folder in (root, shapes):  # half-written files of a killed run
+        if folder.is_dir():
+            remove_temporaries(folder)
     report = ImportReport(imported=[], skipped=[i.shape_id for i in items if i.shape_id in done], failed={})
     log(f"shapes import: {len(items)} models, {len(done)} already in {root}, {len(todo)} to import "
         f"with {workers} worker{'s' if workers > 1 else ''}")
@@ -201,14 +204,15 @@ def import_library(
                 f"{result['entry']['faces']} faces")
         else:
             errors[item.shape_id] = {"id": item.shape_id, "source": item.source, "name": item.name,
-                                     "origin": item.origin, "reason": result["reason"], "seconds": result["seconds"]}
+                                     "origin": item.origin, "reason": result["reason"]}
             report.failed[item.shape_id] = result["reason"]
             log(f"[{n}/{len(todo)}] {item.shape_id}: FAILED after {result['seconds']:.1f} s: {result['reason']}")
         with open(root / LOG_FILE, "a") as f:
             f.write(json.dumps({"id": item.shape_id, "status": result["status"], "seconds": result["seconds"],
                                 "time": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
-        # The index is rewritten every half minute, not per model: a ShapeNet-sized one is megabytes.
-        if time.monotonic() - last_write > 30:
+        # A killed run resumes from the last index written: after every model while the index is
+        # small, every half minute once it is ShapeNet-sized (megabytes).
+        if len(index) < 2000 or time.monotonic() - last_write > 30:
             write_reports()
             last_write = time.monotonic()
 

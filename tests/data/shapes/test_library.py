@@ -165,3 +165,53 @@ def test_mesh_folder_imports_by_class_map(tmp_path):
     class_map.write_text(json.dumps({"classes": {"*": "lamp"}}))
     with pytest.raises(InputError, match="unknown class names lamp"):
         mesh_items(root, class_map)
+
+
+KILLABLE_IMPORT = """
+import sys
+from rfdnet.data.shapes.library import ImportConfig, import_library
+from rfdnet.data.shapes.meshes import mesh_items
+from rfdnet.data.shapes.watertight import WatertightConfig
+config = ImportConfig(watertight=WatertightConfig(resolution=48), num_uniform=1024, num_near=1024, num_surface=512)
+import_library(sys.argv[1], mesh_items(sys.argv[2], sys.argv[3]), config=config, log=lambda line: None)
+"""
+
+
+def _library_files(root) -> dict[str, bytes]:
+    """Every file but the log of attempts (its time stamps are the one thing a re-run may change)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "import_log.jsonl"}
+
+
+@pytest.mark.parametrize("kill_after_shapes", [1, 3])
+def test_import_killed_and_run_again_gives_the_same_bytes(tmp_path, kill_after_shapes):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    root = tmp_path / "meshes"
+    root.mkdir()
+    for n in range(6):
+        chair(up_axis=2, back_sign=1 if n % 2 else -1).apply_scale((1, 1 + 0.1 * n, 1)).export(root / f"c{n}.off")
+    class_map = tmp_path / "map.json"
+    class_map.write_text(json.dumps({"classes": {"*": "chair"}, "up": "+z", "front": "+x"}))
+    whole = tmp_path / "whole"
+    import_library(whole, mesh_items(root, class_map), config=FAST, log=lambda line: None)
+
+    cut = tmp_path / "cut"
+    child = subprocess.Popen([sys.executable, "-c", KILLABLE_IMPORT, str(cut), str(root), str(class_map)],
+                             start_new_session=True)  # its worker processes die with it
+    deadline = time.monotonic() + 120
+    while len(list((cut / "shapes").glob("*.ply"))) < kill_after_shapes and child.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    os.killpg(child.pid, signal.SIGKILL)
+    child.wait()
+    assert child.returncode == -signal.SIGKILL
+
+    report = import_library(cut, mesh_items(root, class_map), config=FAST, log=lambda line: None)
+    # A shape whose files were written but not yet indexed when the kill came is done again.
+    assert len(report.skipped) >= kill_after_shapes - 1
+    assert _library_files(cut) == _library_files(whole)
