@@ -12,14 +12,13 @@ every piece where they differ.
 
 from __future__ import annotations
 
-import csv
 from collections import Counter
 from pathlib import Path
 
 from _common import publish
 
 from rfdnet.classes import CLASS_NAMES
-from rfdnet.data.shapes.sweethome3d import read_catalog, piece_class
+from rfdnet.data.shapes.sweethome3d import piece_class, read_catalog, read_label_table
 from rfdnet.errors import ArgumentParser, InputError, run_script
 
 TABLE = Path(__file__).with_name("labels") / "blendswap.csv"
@@ -27,13 +26,9 @@ LABELS = (*CLASS_NAMES, "other")
 
 
 def reviewed_labels(path: Path = TABLE) -> dict[tuple[str, int], str]:
-    """(catalogue stem, piece index) -> reviewed label, from the table."""
-    with path.open(newline="") as f:
-        rows = list(csv.DictReader(f))
-    bad = sorted({r["label"] for r in rows} - set(LABELS))
-    if bad:
-        raise InputError(f"{path}: unknown labels {bad}; expected one of {', '.join(LABELS)}")
-    return {(r["catalog"], int(r["index"])): r["label"] for r in rows}
+    """(catalogue stem, piece index) -> reviewed label name, from the table (the one `rfdnet shapes
+    import --labels` reads)."""
+    return {key: CLASS_NAMES[k] if k >= 0 else "other" for key, k in read_label_table(path).items()}
 
 
 def main() -> None:

@@ -194,11 +194,12 @@ def _cmd_shapes_import(args: argparse.Namespace) -> None:
     from rfdnet.data.shapes.library import import_library
 
     if args.source == "sweethome3d":
-        from rfdnet.data.shapes.sweethome3d import catalog_items
+        from rfdnet.data.shapes.sweethome3d import catalog_items, read_label_table
 
         if not args.catalog:
             raise InputError("--source sweethome3d needs --catalog FILE.sh3f")
-        items = [item for catalog in args.catalog for item in catalog_items(catalog)]
+        labels = read_label_table(args.labels) if args.labels else None
+        items = [item for catalog in args.catalog for item in catalog_items(catalog, labels)]
     elif args.source == "shapenet":
         from rfdnet.data.shapes.shapenet import shapenet_items
 
@@ -499,6 +500,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-distractors", type=_non_negative_int, default=None,
                    help="import the first N models of other kinds only (default: all of them)")
     p.add_argument("--class-map", help="MAP.json: path patterns -> class names (--source meshes)")
+    p.add_argument("--labels", help="TABLE.csv: a reviewed label per piece (columns catalog, index, label), over "
+                                    "the name rule (--source sweethome3d)")
     p.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
     p.add_argument("--force", action="store_true", help="redo shapes already in the library")
     p.set_defaults(func=_cmd_shapes_import)

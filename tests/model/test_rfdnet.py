@@ -9,7 +9,6 @@ import torch
 from rfdnet.classes import REFERENCE_MEAN_SIZES
 from rfdnet.data.dataset import SceneDataset, collate
 from rfdnet.data.scene import load_shape_mesh
-from rfdnet.errors import InputError
 from rfdnet.eval.completion import mesh_iou
 from rfdnet.eval.detection import evaluate_detections
 from rfdnet.model.losses import detection_loss, shape_loss

@@ -9,6 +9,7 @@ then reads it Y-up with its front facing +z, and stretches it to width (x) x hei
 
 from __future__ import annotations
 
+import csv
 import io
 import re
 import zipfile
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from rfdnet.classes import BACKGROUND_ID, CLASS_IDS
+from rfdnet.classes import BACKGROUND_ID, CLASS_IDS, CLASS_NAMES
 from rfdnet.data.shapes.canonical import apply_rotation, axes_rotation
 from rfdnet.data.shapes.library import ModelItem, slug
 from rfdnet.errors import InputError
@@ -174,11 +175,45 @@ def piece_class(piece: CatalogPiece) -> int:
     return BACKGROUND_ID
 
 
-def catalog_items(catalog: str | Path) -> list[ModelItem]:
-    """One import item per piece of the catalogue."""
+LabelTable = dict[tuple[str, int], int]  # (catalogue file stem, piece index #N) -> class id (-1: other)
+
+
+def read_label_table(path: str | Path) -> LabelTable:
+    """A reviewed label per piece, from a CSV with columns catalog (the .sh3f file's stem), index (the
+    piece's #N) and label (a class name or "other"); further columns (name, category, ...) are for the
+    reader. benchmarks/labels/blendswap.csv is one. A malformed table raises InputError."""
+    path = Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: cannot read the label table ({exc.__class__.__name__})") from None
+    if not rows or not {"catalog", "index", "label"} <= set(rows[0]):
+        raise InputError(f"{path}: a label table needs the columns catalog, index and label")
+    names = {**CLASS_IDS, "other": BACKGROUND_ID}
+    table: LabelTable = {}
+    for line, row in enumerate(rows, start=2):
+        label, index = (row["label"] or "").strip(), (row["index"] or "").strip()
+        if label not in names:
+            raise InputError(f"{path}:{line}: unknown label {label!r}; use one of {', '.join(CLASS_NAMES)}, other")
+        if not index.isdigit():
+            raise InputError(f"{path}:{line}: index {index!r} is not a piece number")
+        table[((row["catalog"] or "").strip(), int(index))] = names[label]
+    return table
+
+
+def catalog_items(catalog: str | Path, labels: LabelTable | None = None) -> list[ModelItem]:
+    """One import item per piece of the catalogue, labelled by `labels` where the table has the piece
+    and by `piece_class` elsewhere. A table that names this catalogue's pieces that it does not have
+    raises InputError (a table written for another version of the file)."""
     catalog = Path(catalog).resolve()
     pieces = read_catalog(catalog)
     prefix = slug(catalog.stem)
+    labels = {index: class_id for (stem, index), class_id in (labels or {}).items() if stem == catalog.stem}
+    unknown = sorted(set(labels) - {piece.index for piece in pieces})
+    if unknown:
+        raise InputError(f"the label table names pieces {', '.join(f'#{n}' for n in unknown[:5])} that "
+                         f"{catalog.name} does not have")
     items = []
     for piece in pieces:
         width, depth, height = piece.size_cm
@@ -186,7 +221,7 @@ def catalog_items(catalog: str | Path) -> list[ModelItem]:
         local = piece.piece_id.split("#")[-1] or str(piece.index)
         items.append(ModelItem(
             shape_id=f"sh3d-{prefix}-{slug(local)}",
-            class_id=piece_class(piece),
+            class_id=labels.get(piece.index, piece_class(piece)),
             source="sweethome3d",
             name=piece.name,
             licence=piece.licence,

@@ -215,3 +215,38 @@ def test_import_killed_and_run_again_gives_the_same_bytes(tmp_path, kill_after_s
     # A shape whose files were written but not yet indexed when the kill came is done again.
     assert len(report.skipped) >= kill_after_shapes - 1
     assert _library_files(cut) == _library_files(whole)
+
+
+def test_a_label_table_overrides_the_name_rule(tmp_path, catalogue):
+    from rfdnet.cli import main
+    from rfdnet.data.shapes.sweethome3d import read_label_table
+
+    table = tmp_path / "labels.csv"
+    table.write_text("catalog,index,name,label\nTest,2,Desk lamp,trash_bin\nOther,7,Elsewhere,chair\n")
+    labels = read_label_table(table)
+    items = {i.name: i.class_id for i in catalog_items(catalogue, labels)}
+    assert items["Desk lamp"] == CLASS_IDS["trash_bin"]  # the table's word
+    assert items["Chair"] == CLASS_IDS["chair"]  # not in the table: the rule's
+    # Through the command: the library's index carries the table's label.
+    lib = tmp_path / "lib"
+    assert main(["shapes", "import", "--source", "sweethome3d", "--catalog", str(catalogue), "--labels", str(table),
+                 "--out", str(lib)]) == 0
+    assert {e["name"]: e["class"] for e in read_index(lib)}["Desk lamp"] == "trash_bin"
+
+
+@pytest.mark.parametrize("text, message", [
+    ("catalog,index,label\nTest,2,lamp\n", "unknown label 'lamp'"),
+    ("catalog,index,label\nTest,two,chair\n", "not a piece number"),
+    ("catalog,label\nTest,chair\n", "needs the columns"),
+    ("catalog,index,label\nTest,99,chair\n", "#99 that Test.sh3f does not have"),
+])
+def test_a_bad_label_table_gets_one_line(tmp_path, catalogue, capsys, text, message):
+    from rfdnet.cli import main
+
+    table = tmp_path / "labels.csv"
+    table.write_text(text)
+    code = main(["shapes", "import", "--source", "sweethome3d", "--catalog", str(catalogue), "--labels", str(table),
+                 "--out", str(tmp_path / "lib")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and message in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "lib").exists()  # refused before writing anything
