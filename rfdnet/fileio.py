@@ -140,6 +140,27 @@ def check_output_dir(path: str | os.PathLike, force: bool) -> Path:
     return path
 
 
+def resumable_dir(path: str | os.PathLike, markers: tuple[str, ...], what: str) -> Path:
+    """Create or reopen folder `path` for a command that resumes its own work there. -> the path.
+
+    A new or empty folder, or one holding any of `markers` (names that command writes early), is
+    taken; a non-empty folder of anything else is refused (InputError) so that none of a user's
+    files is overwritten, and so are a file, a folder that cannot be created and one not writable.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot create the folder ({exc.strerror or exc})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: not writable")
+    if not any((path / name).exists() for name in markers) and any(path.iterdir()):
+        raise InputError(f"{path}: not empty and not {what} (no {markers[0]}); choose a new folder")
+    return path
+
+
 @contextlib.contextmanager
 def atomic_output_dir(path: str | os.PathLike, force: bool) -> Iterator[Path]:
     """Yield a temporary folder to write results into; on success it becomes `path`.

@@ -213,7 +213,7 @@ def train(
     """Train `stage` on the train split of `data_root`, validating on its val split, into `run_dir`.
 
     `run_dir` with a checkpoint in it is refused unless `resume` (continue from last.pt) or `force`
-    (delete the run's files and start over). `device` is "cpu", "cuda" or None (CUDA if present).
+    (delete the run's files and start over); so is, unless `force`, one holding files of no run. `device` is "cpu", "cuda" or None (CUDA if present).
     Under torchrun (RANK / WORLD_SIZE / LOCAL_RANK set) this joins the process group and trains
     with DistributedDataParallel; `config.train.batch_size` is the global batch. `init`: the
     checkpoint a shape stage starts from (a detection run's for completion; required unless resuming).
@@ -267,6 +267,11 @@ def _check_inputs(config: RfDNetConfig, data_root: Path, run_dir: Path, ctx: Dis
         raise InputError(f"{run_dir}: no last.pt to resume from")
     if has_checkpoint and not (resume or force):
         raise InputError(f"{run_dir}: holds a checkpoint; pass --resume to continue it or --force to start over")
+    foreign = sorted(p.name for p in run_dir.iterdir() if p.name not in RUN_FILES and not p.name.startswith(".")
+                     ) if run_dir.is_dir() else []
+    if foreign and not has_checkpoint and not force:  # a run killed before its first checkpoint starts over
+        raise InputError(f"{run_dir}: holds files of no run ({', '.join(foreign[:3])}); choose a new folder, "
+                         f"or pass --force to start a run beside them")
     if config.train.batch_size % ctx.world_size:
         raise InputError(
             f"train.batch_size {config.train.batch_size} does not split over {ctx.world_size} processes"

@@ -27,10 +27,10 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scannet.ply import read_ply
 from rfdnet.data.scannet.scan2cad import CadFrame, CadModel, ScanAnnotation, cad_box, cad_frame, load_annotations
 from rfdnet.data.scene import SPLITS, Scene, save_scene, scene_path, write_meta, write_split
-from rfdnet.data.shapes.library import ImportConfig, ModelItem, import_library
+from rfdnet.data.shapes.library import LIBRARY_MARKERS, ImportConfig, ModelItem, import_library
 from rfdnet.data.shapes.shapenet import MODEL_AXES, shapenet_items
 from rfdnet.errors import InputError
-from rfdnet.fileio import read_json, write_text
+from rfdnet.fileio import read_json, resumable_dir, write_text
 from rfdnet.geometry.transforms import rotz
 
 SPLIT_LISTS = {
@@ -346,6 +346,7 @@ def prepare_scannet(
         raise InputError(f"workers must be >= 1, got {workers}")
     annotations = load_annotations(scan2cad)
     lists = split_lists(config.split_list)
+    resumable_dir(out, ("meta.json", REPORT_NAME, *LIBRARY_MARKERS), "a dataset root")
     wanted = list(dict.fromkeys(s for split in SPLITS for s in lists[split]))
     present = [s for s in wanted if (scans_dir / s).is_dir()]
     outside = sorted(set(p.name for p in scans_dir.iterdir() if p.is_dir()) - set(wanted))

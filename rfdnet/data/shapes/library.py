@@ -40,11 +40,12 @@ from rfdnet.data.shapes.canonical import fit_unit_box
 from rfdnet.data.shapes.watertight import WatertightConfig, make_watertight
 from rfdnet.data.synth.sources import ObjectShape
 from rfdnet.errors import InputError
-from rfdnet.fileio import remove_temporaries, write_text
+from rfdnet.fileio import remove_temporaries, resumable_dir, write_text
 
 INDEX_FILE = "index.json"
 ERRORS_FILE = "errors.json"
 LOG_FILE = "import_log.jsonl"
+LIBRARY_MARKERS = (INDEX_FILE, "shapes", LOG_FILE)  # what a run of import_library has written early
 LIBRARY_VERSION = 1
 
 
@@ -171,6 +172,7 @@ def import_library(
         raise InputError(f"duplicate shape ids {', '.join(dupes[:5])}; two sources name a model the same")
     if workers < 1:
         raise InputError(f"workers must be at least 1, got {workers}")
+    resumable_dir(root, LIBRARY_MARKERS, "a shape library")
     log = log or (lambda line: print(line, flush=True))
     index = {e["id"]: e for e in read_index(root, missing_ok=True)}
     errors = {e["id"]: e for e in _read_json_list(root / ERRORS_FILE, "errors")}
@@ -178,7 +180,6 @@ def import_library(
     done = {i.shape_id for i in items if not force and i.shape_id in index
             and (shapes / f"{i.shape_id}.npz").is_file() and (shapes / f"{i.shape_id}.ply").is_file()}
     todo = [i for i in items if i.shape_id not in done]
-    root.mkdir(parents=True, exist_ok=True)
     for folder in (root, shapes):  # half-written files of a killed run
         if folder.is_dir():
             remove_temporaries(folder)

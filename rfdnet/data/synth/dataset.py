@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing
-import os
 import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -34,7 +33,7 @@ from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 from rfdnet.data.synth.tripod import TripodConfig, scan_tripod, tripod_stations
 from rfdnet.errors import InputError
-from rfdnet.fileio import write_text
+from rfdnet.fileio import resumable_dir, write_text
 
 if TYPE_CHECKING:
     from rfdnet.data.shapes.library import LibrarySource
@@ -280,7 +279,7 @@ def generate_dataset(
     out = Path(out)
     _check(config, workers)
     fallback = library_gaps(config) if source is None else []
-    _prepare_root(out)
+    resumable_dir(out, ("meta.json",), "a dataset root")
     params = _params(config, source, fallback)
     if (out / "meta.json").exists():
         _check_same(out, params)
@@ -330,19 +329,6 @@ def _check(config: SynthConfig, workers: int) -> None:
         raise InputError("a library selection (keep/drop) needs a shape library and a cad fraction above 0")
     if config.room.layout not in LAYOUT_RULES:
         raise InputError(f"unknown layout rule {config.room.layout!r}; choose one of {', '.join(LAYOUT_RULES)}")
-
-
-def _prepare_root(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{out}: cannot create the dataset folder ({exc.strerror or exc})") from None
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise InputError(f"{out}: not writable")
-    if not (out / "meta.json").exists() and any(out.iterdir()):
-        raise InputError(f"{out}: not empty and not a dataset root (no meta.json); choose a new folder")
 
 
 def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallback: list[str]) -> dict:
