@@ -11,8 +11,9 @@
    samples more than BAND metres from its surface.
 2. Libraries with missing classes: the library restricted to BlendSwap-CC-0 (no bathtub): CAD only
    must refuse before writing anything; mixed must fall back to procedural bathtubs and record it.
-3. Interrupted work: `rfdnet synth` killed (SIGKILL) after its first scene and run again gives the
-   bytes of an uninterrupted run.
+3. Interrupted work: `rfdnet synth` killed (SIGKILL) after its first scene, and `rfdnet shapes import`
+   after its first shape, each run again, give the bytes of an uninterrupted run (the import's log
+   of attempts aside: it records when each ran).
 4. Fuzzed readers: benchmarks/bench_readers.py's `--cases` seeded mutations of every reader kind;
    each must end parsed or as one InputError line, within 10 s.
 """
@@ -130,26 +131,46 @@ def _digests(root: Path) -> dict[str, str]:
             for p in sorted(root.rglob("*")) if p.is_file()}
 
 
-def killed_synth(folder: Path) -> dict:
-    """An uninterrupted `rfdnet synth` against one killed after its first scene and run again."""
-    args = [sys.executable, "-m", "rfdnet.cli", "synth", "--scenes", "4", "--seed", "8", "--points", "4000",
-            "--workers", "1", "--out"]
+def _killed_and_run_again(command: list[str], folder: Path, outputs: str, keep: tuple[str, ...] = ()) -> dict:
+    """`rfdnet COMMAND --out` run whole, and run again after a SIGKILL once its first file matching
+    `outputs` appears; -> the files compared (names in `keep` aside) and those whose bytes differ."""
+    args = [sys.executable, "-m", "rfdnet.cli", *command, "--out"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     subprocess.run([*args, str(folder / "whole")], check=True, capture_output=True, env=env)
     cut = folder / "cut"
-    process = subprocess.Popen([*args, str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    process = subprocess.Popen([*args, str(cut)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env,
+                               start_new_session=True)  # its worker processes die with it
     deadline = time.time() + 120
-    while time.time() < deadline and process.poll() is None:
-        if (cut / "scenes").is_dir() and any((cut / "scenes").glob("*.npz")):
-            break
+    while time.time() < deadline and process.poll() is None and not any(cut.glob(outputs)):
         time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
+    os.killpg(process.pid, signal.SIGKILL)
     process.wait()
-    scenes_at_kill = len(list((cut / "scenes").glob("*.npz"))) if (cut / "scenes").exists() else 0
+    at_kill = len(list(cut.glob(outputs)))
     rerun = subprocess.run([*args, str(cut)], capture_output=True, env=env)
-    whole, resumed = _digests(folder / "whole"), _digests(cut)
-    return {"scenes_at_kill": scenes_at_kill, "rerun_exit": rerun.returncode, "files": len(whole),
+    whole, resumed = ({k: v for k, v in _digests(root).items() if Path(k).name not in keep}
+                      for root in (folder / "whole", cut))
+    return {"at_kill": at_kill, "rerun_exit": rerun.returncode, "files": len(whole),
             "differing": sorted(k for k in set(whole) | set(resumed) if whole.get(k) != resumed.get(k))}
+
+
+def killed_synth(folder: Path) -> dict:
+    """An uninterrupted `rfdnet synth` against one killed after its first scene and run again."""
+    folder.mkdir()
+    return _killed_and_run_again(["synth", "--scenes", "4", "--seed", "8", "--points", "4000", "--workers", "1"],
+                                 folder, "scenes/*.npz")
+
+
+def killed_import(folder: Path) -> dict:
+    """The same for `rfdnet shapes import` of four procedural meshes, killed after its first shape."""
+    meshes = folder / "meshes"
+    meshes.mkdir(parents=True)
+    rng = np.random.default_rng(5)
+    for class_id in range(4):
+        make_furniture(class_id, rng).mesh.export(meshes / f"shape{class_id}.ply")
+    class_map = folder / "map.json"
+    class_map.write_text('{"classes": {"*": "chair"}}')
+    return _killed_and_run_again(["shapes", "import", "--source", "meshes", "--root", str(meshes), "--class-map",
+                                  str(class_map)], folder, "shapes/*.ply", keep=("import_log.jsonl",))
 
 
 def fuzz_readers(cases: int) -> dict:
@@ -160,8 +181,8 @@ def fuzz_readers(cases: int) -> dict:
     return bench_readers.fuzz_figures(result)
 
 
-def report(procedural: dict, written: dict, library: dict, missing: dict, resume: dict, readers: dict, command: str,
-           seconds: float) -> str:
+def report(procedural: dict, written: dict, library: dict, missing: dict, resume: dict, resume_import: dict,
+           readers: dict, command: str, seconds: float) -> str:
     def agree(rows: list[float]) -> str:
         a = np.asarray(rows)
         return (f"{len(a)} shapes, min {a.min():.4f}, mean {a.mean():.4f}, {int((a < AGREEMENT).sum())} below "
@@ -189,9 +210,12 @@ def report(procedural: dict, written: dict, library: dict, missing: dict, resume
         "runs, or writes a file before refusing |",
         f"| the same library mixed with procedural | 1 | {int('bathtub' not in missing['fallback'])} | bathtubs "
         "not drawn procedurally or not recorded in meta.json |",
-        f"| `rfdnet synth` killed after scene {resume['scenes_at_kill']} and re-run | {resume['files']} files | "
+        f"| `rfdnet synth` killed after scene {resume['at_kill']} and re-run | {resume['files']} files | "
         f"{len(resume['differing']) + int(resume['rerun_exit'] != 0)} | a file whose bytes differ from an "
         "uninterrupted run's, or a failed re-run |",
+        f"| `rfdnet shapes import` killed after shape {resume_import['at_kill']} and re-run | "
+        f"{resume_import['files']} files | {len(resume_import['differing']) + int(resume_import['rerun_exit'] != 0)} "
+        "| as above, its log of attempts aside |",
         f"| fuzzed reader cases | {readers['cases']:,} | {readers['failures']} | an exception other than "
         "InputError, or over 10 s |",
         "",
@@ -208,8 +232,11 @@ def report(procedural: dict, written: dict, library: dict, missing: dict, resume
         f"{readers['outcomes']['other']} other, {readers['outcomes']['timeout']} timeouts; slowest case "
         f"{readers['slowest_case']['ms']} ms; worker RSS {readers['worker_rss_mib']['after_first_case']} → "
         f"{readers['worker_rss_mib']['peak']} MiB.",
+        "- CAD meshes with holes, flipped, duplicated and unwelded faces against their true solids, per kind and "
+        "size: [damaged_meshes.md](damaged_meshes.md) (`benchmarks/bench_damage.py`).",
         "- Other checks of issue 33 run in `make test`: training killed at random steps and resumed "
-        "(tests/train/test_kill_resume.py), big and lying PLY headers (tests/data/test_io_fuzz.py); "
+        "(tests/train/test_kill_resume.py), big and lying PLY headers (tests/data/test_io_fuzz.py), every "
+        "writing command pointed at a user's file or folder (tests/api/test_outputs.py); "
         "`python benchmarks/bench_readers.py` measures the 10M-point scan's peak RSS.",
     ]
     return "\n".join(lines) + "\n"
@@ -234,11 +261,12 @@ def main() -> None:
         written = survey_written(Path(folder))
         print(f"written: {written['shapes']} shapes, {written['failures']}", flush=True)
         missing = missing_classes(args.lib, Path(folder))
-        resume = killed_synth(Path(folder))
-    print(f"missing: {missing}; resume: {resume}", flush=True)
+        resume = killed_synth(Path(folder) / "synth")
+        resume_import = killed_import(Path(folder) / "import")
+    print(f"missing: {missing}; resume: {resume}; import: {resume_import}", flush=True)
     readers = fuzz_readers(args.cases)
     command = "python " + " ".join(["benchmarks/bench_reliability.py", *sys.argv[1:]])
-    page = report(procedural, written, library, missing, resume, readers, command, time.perf_counter() - start)
+    page = report(procedural, written, library, missing, resume, resume_import, readers, command, time.perf_counter() - start)
     publish(page, args.out)
 
 
