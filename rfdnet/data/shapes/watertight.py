@@ -9,7 +9,8 @@ nor winding numbers alone give a usable inside. This builds a signed distance gr
    where a larger hole lets the flood in (a box face missing one of its two triangles), points whose
    generalized winding number (Jacobson et al. 2013, libigl's fast version) over the mesh, its
    duplicates removed and each connected part's winding made consistent and outward, exceeds 1/2
-   are inside all the same: the winding number sees a hole as the fraction of the view it takes;
+   are inside all the same: the winding number sees a hole as the fraction of the view it takes (so
+   an open container of single sheets, a box without its lid, becomes solid);
 3. the sign of the points near the surface by growing the coarse inside and outside labels one
    grid edge at a time, never across an edge that a ray test finds crossing a triangle, so the
    zero level sits on the original surface to sub-voxel accuracy (no voxel rounding, no offset);
