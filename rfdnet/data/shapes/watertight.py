@@ -7,8 +7,8 @@ nor winding numbers alone give a usable inside. This builds a signed distance gr
 2. a coarse flood fill of the outside from the grid border through points farther than
    `close_radius` voxels from the surface: gaps and holes narrower than about twice that stay shut;
    where a larger hole lets the flood in (a box face missing one of its two triangles), points whose
-   generalized winding number (Jacobson et al. 2013, libigl's fast version) over the mesh, its
-   duplicates removed and each connected part's winding made consistent and outward, exceeds 1/2
+   generalized winding number (Jacobson et al. 2013, libigl's fast version) over the mesh's parts
+   that enclose space (`ENCLOSING`; flat sheets are left to step 4), each wound outward, exceeds 1/2
    are inside all the same: the winding number sees a hole as the fraction of the view it takes (so
    an open container of single sheets, a box without its lid, becomes solid);
 3. the sign of the points near the surface by growing the coarse inside and outside labels one
@@ -124,14 +124,14 @@ def signed_distance_grid(mesh: trimesh.Trimesh, config: WatertightConfig = Water
     labels = _coarse_labels(udf.reshape(grid.shape) > config.close_radius * h)
     if config.winding_number:
         labels[_inside_by_winding_number(mesh, grid, labels)] = -1
-    sheet_faces, sheet_points = _sign_near_surface(mesh, grid, udf, labels)
+    crossing_faces, crossings = _sign_near_surface(mesh, grid, udf, labels)
 
     field = np.where(labels > 0, 1.0, -1.0) * np.minimum(udf, band_radius)
-    if len(sheet_faces):
+    if len(crossing_faces):
         slab = (config.sheet_half_thickness + 1.5) * h
         near = band[udf[band] <= slab]
-        field[near] = np.minimum(field[near], _sheet_distance(mesh, sheet_faces, sheet_points,
-                                                                      grid.points(near), slab, h, rng)
+        field[near] = np.minimum(field[near], _sheet_distance(mesh, crossing_faces, crossings, grid.points(near),
+                                                              slab, h, rng)
                                  - config.sheet_half_thickness * h)
     field = field.reshape(grid.shape).astype(np.float32)
     field[[0, -1]] = field[:, [0, -1]] = band_radius
@@ -218,27 +218,57 @@ def _coarse_labels(free: np.ndarray) -> np.ndarray:
     return labels.reshape(-1)
 
 
-def _inside_by_winding_number(mesh: trimesh.Trimesh, grid: _Grid, labels: np.ndarray) -> np.ndarray:
-    """The flood's outside points (labels > 0) within the mesh's box whose generalized winding
-    number exceeds 1/2. -> (K,) flat grid indices.
+# A connected part encloses space when its volume about its own centre is at least this share of its
+# box's: flat and gently curved sheets (a table top drawn as one plane, a doubled panel) do not, and
+# their winding numbers, which add up, would make a false solid beside them.
+ENCLOSING = 0.05
 
-    The winding number needs outward triangles: duplicates go (a face and its flipped copy would
-    cancel), then each connected part gets one orientation, the one that gives it positive volume.
+
+def _enclosing_parts(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray] | None:
+    """The connected parts of `mesh` that enclose space, each wound outward. -> (V, 3), (F, 3), or
+    None when there are none or the mesh is closed (no hole for the flood to come through).
+
+    Duplicates go first (a face and its flipped copy would cancel). Each part is wound one way
+    (trimesh's fix_winding) and flipped where its signed volume about its centroid is negative,
+    which holds for open parts too (trimesh's fix_inversion skips them).
     """
-    oriented = mesh.copy()
-    oriented.update_faces(oriented.unique_faces())
-    if oriented.is_watertight:  # closed: no hole for the flood to come through
+    welded = mesh.copy()
+    welded.merge_vertices()
+    welded.update_faces(welded.unique_faces())
+    welded.remove_unreferenced_vertices()
+    if welded.is_watertight:
+        return None
+    vertices, faces, offset = [], [], 0
+    for part in welded.split(only_watertight=False):
+        trimesh.repair.fix_winding(part)
+        corners = part.triangles - part.vertices.mean(axis=0)  # (F, 3, 3)
+        volume = float(np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum()) / 6
+        if abs(volume) < ENCLOSING * float(np.prod(part.extents)) or volume == 0:
+            continue
+        part_faces = part.faces if volume > 0 else part.faces[:, ::-1]
+        vertices.append(part.vertices)
+        faces.append(part_faces + offset)
+        offset += len(part.vertices)
+    if not faces:
+        return None
+    return np.concatenate(vertices), np.concatenate(faces)
+
+
+def _inside_by_winding_number(mesh: trimesh.Trimesh, grid: _Grid, labels: np.ndarray) -> np.ndarray:
+    """The flood's outside points (labels > 0) within the box of the mesh's enclosing parts whose
+    generalized winding number over those parts exceeds 1/2. -> (K,) flat grid indices."""
+    parts = _enclosing_parts(mesh)
+    if parts is None:
         return np.zeros(0, dtype=np.int64)
-    trimesh.repair.fix_normals(oriented, multibody=True)
+    vertices, faces = parts
     candidates = np.flatnonzero(labels > 0)
     points = grid.points(candidates)
-    low, high = oriented.bounds
-    within = np.all((points >= low) & (points <= high), axis=1)
+    within = np.all((points >= vertices.min(axis=0)) & (points <= vertices.max(axis=0)), axis=1)
     candidates, points = candidates[within], points[within]
     if not len(candidates):
         return candidates
-    winding = igl.fast_winding_number(np.ascontiguousarray(oriented.vertices, dtype=np.float64),
-                                      np.ascontiguousarray(oriented.faces, dtype=np.int64),
+    winding = igl.fast_winding_number(np.ascontiguousarray(vertices, dtype=np.float64),
+                                      np.ascontiguousarray(faces, dtype=np.int64),
                                       np.ascontiguousarray(points, dtype=np.float64))
     return candidates[winding > 0.5]
 
@@ -323,13 +353,12 @@ def _edges_crossed(intersector, origins: np.ndarray, step: np.ndarray, h: float,
 
 
 def _sheet_crossings(intersector, grid: _Grid, udf: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Faces crossed by a grid edge whose two ends are both outside, and the crossing points.
-    -> (S,) face indices, (C, 3) points."""
+    """Where grid edges whose two ends are both outside cross a face. -> (C,) face indices, (C, 3) points."""
     h = grid.spacing
     n = grid.resolution + 1
     near = np.flatnonzero((udf <= h) & (labels > 0))
     ijk = np.stack(np.unravel_index(near, grid.shape), axis=1)
-    found, points = [], [np.zeros((0, 3))]
+    found, points = [], []
     for step in _NEIGHBOURS[::2]:  # +x, +y, +z: each edge once
         nb = ijk + step
         ok = np.all(nb < n, axis=1)
@@ -340,21 +369,24 @@ def _sheet_crossings(intersector, grid: _Grid, udf: np.ndarray, labels: np.ndarr
                                                np.minimum(udf[src], udf[dst]), return_faces=True)
         found.append(faces[crossed])
         points.append(where[crossed])
-    return (np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)), np.concatenate(points)
+    return np.concatenate(found), np.concatenate(points)
 
 
-def _sheet_distance(mesh: trimesh.Trimesh, sheet_faces: np.ndarray, crossings: np.ndarray, points: np.ndarray,
+def _sheet_distance(mesh: trimesh.Trimesh, crossing_faces: np.ndarray, crossings: np.ndarray, points: np.ndarray,
                     upper: float, h: float, rng: np.random.Generator) -> np.ndarray:
     """Distance from points to the sheets, exact below `upper`, else `upper`. -> (M,).
 
-    A sheet is the part of a sheet face within two voxels of where outside-outside edges cross it:
-    a large triangle can be a sheet at one end (by an open rim) and a wall with inside behind it
-    elsewhere, where it must not thicken.
+    crossing_faces: (C,), crossings: (C, 3), where outside-outside grid edges cross faces. A sheet
+    is the part of a crossed face within two voxels of its crossings: a large triangle can be a sheet
+    at one end (by an open rim) and a wall with inside behind it elsewhere, where it must not
+    thicken. The crossings themselves are samples too, so no crossed face goes unsampled.
     """
+    sheet_faces = np.unique(crossing_faces)
     sheets = trimesh.Trimesh(mesh.vertices, mesh.faces[sheet_faces], process=False)
     samples, sample_faces = _surface_samples(sheets, spacing=0.5 * h, rng=rng)
     near_crossing = np.isfinite(cKDTree(crossings).query(samples, distance_upper_bound=2 * h)[0])
-    samples, sample_faces = samples[near_crossing], sample_faces[near_crossing]
+    samples = np.concatenate([samples[near_crossing], crossings])
+    sample_faces = np.concatenate([sample_faces[near_crossing], np.searchsorted(sheet_faces, crossing_faces)])
     tree = cKDTree(samples)
     dist, _ = tree.query(points, k=1, distance_upper_bound=upper)
     near = np.isfinite(dist)

@@ -76,6 +76,26 @@ def test_box_missing_a_face_stays_a_solid_box():
     assert out.volume == pytest.approx(1.0, rel=0.05)
 
 
+@pytest.mark.parametrize("wound", ["inward", "one face inward"])
+def test_an_open_box_wound_inward_is_solid_all_the_same(wound):
+    box = open_box()
+    faces = box.faces[:, ::-1].copy() if wound == "inward" else box.faces.copy()
+    if wound == "one face inward":  # the part's winding then follows whichever face comes first
+        faces[0] = faces[0, ::-1]
+    out = make_watertight(trimesh.Trimesh(box.vertices, faces, process=False), COARSE)
+    assert out.volume == pytest.approx(1.0, rel=0.05)
+
+
+def test_a_doubled_sheet_makes_no_solid_beside_it():
+    # A panel drawn twice, 5 mm apart and wound the same way: winding numbers that add up would
+    # exceed 1/2 far below it. Flat parts enclose nothing and are left to the sheet step.
+    quad = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]])
+    sheets = [trimesh.Trimesh(quad + (0, 0, z), [[0, 1, 2], [0, 2, 3]], process=False) for z in (0.0, 0.005)]
+    out = make_watertight(trimesh.util.concatenate(sheets), COARSE)
+    assert not out.contains([[0.0, 0.0, -0.1], [0.0, 0.0, -0.03], [0.0, 0.0, 0.1]]).any()
+    assert out.bounds[1, 2] - out.bounds[0, 2] < 0.1
+
+
 def test_without_the_winding_number_an_open_box_is_a_thin_walled_cup():
     config = dataclasses.replace(COARSE, winding_number=False)
     out = make_watertight(open_box(), config)
