@@ -256,7 +256,13 @@ def _enclosing_parts(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray] | N
 
 def _inside_by_winding_number(mesh: trimesh.Trimesh, grid: _Grid, labels: np.ndarray) -> np.ndarray:
     """The flood's outside points (labels > 0) within the box of the mesh's enclosing parts whose
-    generalized winding number over those parts exceeds 1/2. -> (K,) flat grid indices."""
+    generalized winding number over those parts exceeds 1/2. -> (K,) flat grid indices.
+
+    The winding number is evaluated on the even grid points only and each point takes its even
+    corner's (an eighth of the queries): those points lie more than `close_radius` voxels from the
+    surface and their corners within sqrt(3), so no triangle parts them; the number changes without
+    a jump only across a hole, where a voxel either way does not matter.
+    """
     parts = _enclosing_parts(mesh)
     if parts is None:
         return np.zeros(0, dtype=np.int64)
@@ -264,13 +270,15 @@ def _inside_by_winding_number(mesh: trimesh.Trimesh, grid: _Grid, labels: np.nda
     candidates = np.flatnonzero(labels > 0)
     points = grid.points(candidates)
     within = np.all((points >= vertices.min(axis=0)) & (points <= vertices.max(axis=0)), axis=1)
-    candidates, points = candidates[within], points[within]
+    candidates = candidates[within]
     if not len(candidates):
         return candidates
+    corners = np.ravel_multi_index(tuple(2 * (np.stack(np.unravel_index(candidates, grid.shape)) // 2)), grid.shape)
+    queried, which = np.unique(corners, return_inverse=True)
     winding = igl.fast_winding_number(np.ascontiguousarray(vertices, dtype=np.float64),
                                       np.ascontiguousarray(faces, dtype=np.int64),
-                                      np.ascontiguousarray(points, dtype=np.float64))
-    return candidates[winding > 0.5]
+                                      np.ascontiguousarray(grid.points(queried), dtype=np.float64))
+    return candidates[winding[which.ravel()] > 0.5]
 
 
 def _sign_near_surface(mesh: trimesh.Trimesh, grid: _Grid, udf: np.ndarray, labels: np.ndarray
