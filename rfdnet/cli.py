@@ -193,12 +193,17 @@ def _resolutions(text: str) -> tuple[int, ...]:
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
     from rfdnet.data.shapes.library import import_library
 
+    if args.labels and args.source != "sweethome3d":
+        raise InputError("--labels is a table of Sweet Home 3D pieces: it needs --source sweethome3d")
     if args.source == "sweethome3d":
         from rfdnet.data.shapes.sweethome3d import catalog_items, read_label_table
 
         if not args.catalog:
             raise InputError("--source sweethome3d needs --catalog FILE.sh3f")
         labels = read_label_table(args.labels) if args.labels else None
+        stray = sorted({stem for stem, _ in labels or {}} - {Path(c).resolve().stem for c in args.catalog})
+        if stray:
+            raise InputError(f"{args.labels}: labels pieces of {', '.join(stray[:3])}, which no --catalog is")
         items = [item for catalog in args.catalog for item in catalog_items(catalog, labels)]
     elif args.source == "shapenet":
         from rfdnet.data.shapes.shapenet import shapenet_items

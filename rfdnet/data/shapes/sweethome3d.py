@@ -181,24 +181,31 @@ LabelTable = dict[tuple[str, int], int]  # (catalogue file stem, piece index #N)
 def read_label_table(path: str | Path) -> LabelTable:
     """A reviewed label per piece, from a CSV with columns catalog (the .sh3f file's stem), index (the
     piece's #N) and label (a class name or "other"); further columns (name, category, ...) are for the
-    reader. benchmarks/labels/blendswap.csv is one. A malformed table raises InputError."""
+    reader. benchmarks/labels/blendswap.csv is one. A malformed table, or one that labels a piece
+    twice, raises InputError."""
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"{path}: cannot read the label table ({exc.__class__.__name__})") from None
-    if not rows or not {"catalog", "index", "label"} <= set(rows[0]):
-        raise InputError(f"{path}: a label table needs the columns catalog, index and label")
     names = {**CLASS_IDS, "other": BACKGROUND_ID}
     table: LabelTable = {}
-    for line, row in enumerate(rows, start=2):
-        label, index = (row["label"] or "").strip(), (row["index"] or "").strip()
-        if label not in names:
-            raise InputError(f"{path}:{line}: unknown label {label!r}; use one of {', '.join(CLASS_NAMES)}, other")
-        if not index.isdigit():
-            raise InputError(f"{path}:{line}: index {index!r} is not a piece number")
-        table[((row["catalog"] or "").strip(), int(index))] = names[label]
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:  # -sig: a spreadsheet's byte-order mark
+            reader = csv.DictReader(f)
+            if not {"catalog", "index", "label"} <= set(reader.fieldnames or ()):
+                raise InputError(f"{path}: a label table needs the columns catalog, index and label")
+            for row in reader:
+                where = f"{path}:{reader.line_num}"
+                label, index = (row["label"] or "").strip(), (row["index"] or "").strip()
+                if label not in names:
+                    raise InputError(f"{where}: unknown label {label!r}; use one of {', '.join(CLASS_NAMES)}, other")
+                if not (index.isascii() and index.isdigit()):
+                    raise InputError(f"{where}: index {index!r} is not a piece number")
+                key = ((row["catalog"] or "").strip(), int(index))
+                if key in table and table[key] != names[label]:
+                    raise InputError(f"{where}: {key[0]} #{key[1]} is labelled twice, differently")
+                table[key] = names[label]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{path}: cannot read the label table ({exc.__class__.__name__})") from None
+    if not table:
+        raise InputError(f"{path}: the label table has no rows")
     return table
 
 

@@ -204,7 +204,7 @@ def test_import_killed_and_run_again_gives_the_same_bytes(tmp_path, kill_after_s
     child = subprocess.Popen([sys.executable, "-c", KILLABLE_IMPORT, str(cut), str(root), str(class_map)],
                              start_new_session=True)  # its worker processes die with it
     deadline = time.monotonic() + 120
-    while len(list((cut / "shapes").glob("*.ply"))) < kill_after_shapes and child.poll() is None:
+    while len(list((cut / "shapes").glob("[!.]*.ply"))) < kill_after_shapes and child.poll() is None:  # not temporaries
         assert time.monotonic() < deadline
         time.sleep(0.02)
     os.killpg(child.pid, signal.SIGKILL)
@@ -222,11 +222,14 @@ def test_a_label_table_overrides_the_name_rule(tmp_path, catalogue):
     from rfdnet.data.shapes.sweethome3d import read_label_table
 
     table = tmp_path / "labels.csv"
-    table.write_text("catalog,index,name,label\nTest,2,Desk lamp,trash_bin\nOther,7,Elsewhere,chair\n")
+    # As a spreadsheet saves it: a byte-order mark first, rows of another catalogue too.
+    table.write_text("\ufeffcatalog,index,name,label\nTest,2,Desk lamp,trash_bin\nOther,7,Elsewhere,chair\n",
+                     encoding="utf-8")
     labels = read_label_table(table)
     items = {i.name: i.class_id for i in catalog_items(catalogue, labels)}
     assert items["Desk lamp"] == CLASS_IDS["trash_bin"]  # the table's word
     assert items["Chair"] == CLASS_IDS["chair"]  # not in the table: the rule's
+    table.write_text("catalog,index,name,label\nTest,2,Desk lamp,trash_bin\n")
     # Through the command: the library's index carries the table's label.
     lib = tmp_path / "lib"
     assert main(["shapes", "import", "--source", "sweethome3d", "--catalog", str(catalogue), "--labels", str(table),
@@ -239,14 +242,27 @@ def test_a_label_table_overrides_the_name_rule(tmp_path, catalogue):
     ("catalog,index,label\nTest,two,chair\n", "not a piece number"),
     ("catalog,label\nTest,chair\n", "needs the columns"),
     ("catalog,index,label\nTest,99,chair\n", "#99 that Test.sh3f does not have"),
+    ("catalog,index,label\nTest,\u00b2,chair\n", "not a piece number"),
+    ("catalog,index,label\nTest,2,chair\n\nTest,2,other\n", "labels.csv:4: Test #2 is labelled twice"),
+    ("catalog,index,label\nTset,2,chair\n", "labels pieces of Tset, which no --catalog is"),
+    ("catalog,index,label\n", "has no rows"),
 ])
 def test_a_bad_label_table_gets_one_line(tmp_path, catalogue, capsys, text, message):
     from rfdnet.cli import main
 
     table = tmp_path / "labels.csv"
-    table.write_text(text)
+    table.write_text(text, encoding="utf-8")
     code = main(["shapes", "import", "--source", "sweethome3d", "--catalog", str(catalogue), "--labels", str(table),
                  "--out", str(tmp_path / "lib")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and message in err and len(err.splitlines()) == 1
     assert not (tmp_path / "lib").exists()  # refused before writing anything
+
+
+def test_a_label_table_needs_the_sweet_home_3d_source(tmp_path, capsys):
+    from rfdnet.cli import main
+
+    (tmp_path / "labels.csv").write_text("catalog,index,label\n")
+    code = main(["shapes", "import", "--source", "meshes", "--root", str(tmp_path), "--class-map", "map.json",
+                 "--labels", str(tmp_path / "labels.csv"), "--out", str(tmp_path / "lib")])
+    assert code == 2 and "--labels is a table of Sweet Home 3D pieces" in capsys.readouterr().err
