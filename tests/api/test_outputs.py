@@ -46,7 +46,7 @@ COMMANDS = {
     "tune mesh-threshold": (["tune", "mesh-threshold", "--weights", WEIGHTS, "--data", "{in}/data", "--split",
                              "test", "--out", "{out}"], False),
     "tune --write-weights": (["tune", "mesh-threshold", "--weights", WEIGHTS, "--data", "{in}/data", "--split",
-                              "test", "--out", "{in}/../tune-page.md", "--write-weights", "{out}"], False),
+                              "test", "--out", "{out}.md", "--write-weights", "{out}"], False),
     "prepare scannet": (["prepare", "scannet", "--scannet", "{in}/scans", "--scan2cad", "{in}/scan2cad.json",
                          "--shapenet", "{in}/shapenet", "--out", "{out}"], True),
     "shapes import": (["shapes", "import", "--source", "meshes", "--root", "{in}/meshes", "--class-map",
@@ -69,3 +69,16 @@ def test_a_command_keeps_what_a_user_has_at_its_output(command, inputs, tmp_path
     assert err.count("\n") == 1 and str(out) in err and "Traceback" not in err, err
     assert mine.read_bytes() == b"the user's own bytes"
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+
+
+@pytest.mark.parametrize("command", ["prepare scannet", "shapes import"])
+def test_a_dataset_root_of_another_kind_is_no_place_to_resume(command, inputs, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "out"
+    shutil.copytree(inputs / "data", out)  # a synthetic dataset root: meta.json, scenes/, shapes/
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    args = [a.replace("{out}", str(out)).replace("{in}", str(inputs)) for a in COMMANDS[command][0]]
+    assert main(args) == 2
+    assert str(out) in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before

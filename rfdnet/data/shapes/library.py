@@ -45,7 +45,7 @@ from rfdnet.fileio import remove_temporaries, resumable_dir, write_text
 INDEX_FILE = "index.json"
 ERRORS_FILE = "errors.json"
 LOG_FILE = "import_log.jsonl"
-LIBRARY_MARKERS = (INDEX_FILE, "shapes", LOG_FILE)  # what a run of import_library has written early
+LIBRARY_MARKERS = (INDEX_FILE, LOG_FILE)  # a library: import_library writes its index first
 LIBRARY_VERSION = 1
 
 
@@ -186,12 +186,14 @@ def import_library(
     report = ImportReport(imported=[], skipped=[i.shape_id for i in items if i.shape_id in done], failed={})
     log(f"shapes import: {len(items)} models, {len(done)} already in {root}, {len(todo)} to import "
         f"with {workers} worker{'s' if workers > 1 else ''}")
-    last_write = time.monotonic()
 
     def write_reports() -> None:
         _write_index(root, index)
         doc = {"errors": sorted(errors.values(), key=lambda e: e["id"])}
         write_text(root / ERRORS_FILE, json.dumps(doc, indent=1) + "\n")
+
+    write_reports()  # the folder is a library from here on: a run killed now resumes in it
+    last_write = time.monotonic()
 
     def record(result: dict) -> None:
         nonlocal last_write
