@@ -133,7 +133,8 @@ def _digests(root: Path) -> dict[str, str]:
 
 def _killed_and_run_again(command: list[str], folder: Path, outputs: str, keep: tuple[str, ...] = ()) -> dict:
     """`rfdnet COMMAND --out` run whole, and run again after a SIGKILL once its first file matching
-    `outputs` appears; -> the files compared (names in `keep` aside) and those whose bytes differ."""
+    `outputs` appears (a pattern that leaves out the dot-named temporaries); -> the files compared
+    (names in `keep` aside) and those whose bytes differ."""
     args = [sys.executable, "-m", "rfdnet.cli", *command, "--out"]
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     subprocess.run([*args, str(folder / "whole")], check=True, capture_output=True, env=env)
@@ -157,7 +158,7 @@ def killed_synth(folder: Path) -> dict:
     """An uninterrupted `rfdnet synth` against one killed after its first scene and run again."""
     folder.mkdir()
     return _killed_and_run_again(["synth", "--scenes", "4", "--seed", "8", "--points", "4000", "--workers", "1"],
-                                 folder, "scenes/*.npz")
+                                 folder, "scenes/[!.]*.npz")
 
 
 def killed_import(folder: Path) -> dict:
@@ -170,7 +171,11 @@ def killed_import(folder: Path) -> dict:
     class_map = folder / "map.json"
     class_map.write_text('{"classes": {"*": "chair"}}')
     return _killed_and_run_again(["shapes", "import", "--source", "meshes", "--root", str(meshes), "--class-map",
-                                  str(class_map)], folder, "shapes/*.ply", keep=("import_log.jsonl",))
+                                  str(class_map)], folder, "shapes/[!.]*.ply", keep=("import_log.jsonl",))
+
+
+def _resume_failures(resume: dict) -> int:
+    return len(resume["differing"]) + int(resume["rerun_exit"] != 0) + int(resume["at_kill"] == 0)
 
 
 def fuzz_readers(cases: int) -> dict:
@@ -211,10 +216,10 @@ def report(procedural: dict, written: dict, library: dict, missing: dict, resume
         f"| the same library mixed with procedural | 1 | {int('bathtub' not in missing['fallback'])} | bathtubs "
         "not drawn procedurally or not recorded in meta.json |",
         f"| `rfdnet synth` killed after scene {resume['at_kill']} and re-run | {resume['files']} files | "
-        f"{len(resume['differing']) + int(resume['rerun_exit'] != 0)} | a file whose bytes differ from an "
-        "uninterrupted run's, or a failed re-run |",
+        f"{_resume_failures(resume)} | a file whose bytes differ from an uninterrupted run's, a failed re-run, "
+        "or a run that finished before the kill |",
         f"| `rfdnet shapes import` killed after shape {resume_import['at_kill']} and re-run | "
-        f"{resume_import['files']} files | {len(resume_import['differing']) + int(resume_import['rerun_exit'] != 0)} "
+        f"{resume_import['files']} files | {_resume_failures(resume_import)} "
         "| as above, its log of attempts aside |",
         f"| fuzzed reader cases | {readers['cases']:,} | {readers['failures']} | an exception other than "
         "InputError, or over 10 s |",

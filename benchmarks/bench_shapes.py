@@ -33,7 +33,7 @@ from rfdnet.data.shape_sampling import sample_shape  # noqa: E402
 from rfdnet.data.shapes.library import ERRORS_FILE, LOG_FILE, read_index  # noqa: E402
 from rfdnet.data.shapes.sweethome3d import piece_class, read_catalog  # noqa: E402
 from rfdnet.data.shapes.watertight import make_watertight, simplify  # noqa: E402
-from rfdnet.errors import ArgumentParser, run_script  # noqa: E402
+from rfdnet.errors import ArgumentParser, InputError, run_script  # noqa: E402
 from rfdnet.fileio import atomic_path, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -241,6 +241,9 @@ def report(lib: Path, catalogs: list[Path], md_path: Path, png_path: Path) -> st
     lines.append("")
 
     last_ok = {r["id"]: r["seconds"] for r in log if r["status"] == "ok"}  # the attempt whose files are kept
+    unlogged = [e["id"] for e in entries if e["id"] not in last_ok]
+    if unlogged:
+        raise InputError(f"{lib / LOG_FILE}: no successful attempt of {len(unlogged)} shapes ({unlogged[0]}, ...)")
     seconds = np.array([last_ok[e["id"]] for e in entries])
     faces = np.array([e["faces"] for e in entries])
     box = np.array([e["box_change"] for e in entries])
