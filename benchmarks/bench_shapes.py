@@ -208,12 +208,11 @@ def report(lib: Path, catalogs: list[Path], md_path: Path, png_path: Path) -> st
     catalog_of = {e["id"]: e["origin"].split(":")[0] for e in entries + errors}
     names = sorted({catalog_of[e["id"]] for e in entries + errors})
     lines = ["# CAD shape library (Sweet Home 3D BlendSwap catalogues)", ""]
-    lines += ["Made with (a second run of the same import retries failures and skips the rest)", "```",
-              "nohup .venv/bin/rfdnet shapes import --source sweethome3d --catalog \\",
-              "    /usr/share/sweethome3d/furniture/BlendSwap-CC-0.sh3f \\",
-              "    /usr/share/sweethome3d/furniture/BlendSwap-CC-BY.sh3f \\",
-              "    --out data/cad_lib --workers 1 > data/cad_import.log 2>&1 &",
-              ".venv/bin/python benchmarks/bench_shapes.py --lib data/cad_lib", "```", ""]
+    lines += ["`python benchmarks/bench_shapes.py --lib data/cad_lib`, on the library of", "", "```",
+              "rfdnet shapes import --source sweethome3d --catalog /usr/share/sweethome3d/furniture/BlendSwap-CC-0.sh3f \\",
+              "    /usr/share/sweethome3d/furniture/BlendSwap-CC-BY.sh3f --out data/cad_lib --workers 2",
+              "```", "", "(a second run of the same import retries failures and skips the rest; the files do not "
+              "depend on the number of workers).", ""]
 
     lines += ["## Models per class per catalogue", "",
               "| class | " + " | ".join(names) + " | total |", "|---|" + "---|" * (len(names) + 1)]
@@ -250,7 +249,8 @@ def report(lib: Path, catalogs: list[Path], md_path: Path, png_path: Path) -> st
     inputs = np.array([e["input_faces"] for e in entries])
     wall = sum(r["seconds"] for r in log)
     lines += ["## Time and size", "",
-              f"{len(entries)} shapes. Seconds per model (one worker; load, watertight, sampling, writing): "
+              f"{len(entries)} shapes. Wall seconds per model from the log of attempts (load, watertight, sampling, "
+              "writing; workers share the cores): "
               f"mean {seconds.mean():.1f}, median {np.median(seconds):.1f}, max {seconds.max():.1f} "
               f"({entries[int(seconds.argmax())]['name']}); all attempts in `{LOG_FILE}` sum to {wall / 60:.1f} min. "
               "The machine was shared with other jobs, so these are upper bounds.", "",
