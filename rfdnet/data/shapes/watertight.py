@@ -219,9 +219,10 @@ def _coarse_labels(free: np.ndarray) -> np.ndarray:
 
 
 # A connected part encloses space when its volume about its own centre is at least this share of its
-# box's: flat and gently curved sheets (a table top drawn as one plane, a doubled panel) do not, and
-# their winding numbers, which add up, would make a false solid beside them.
-ENCLOSING = 0.05
+# box's. Sheets do not: flat (a table top drawn as one plane, a doubled panel), bent (an L of two
+# panels: 0.19) or curved (a half-pipe: 0.32, a hemisphere: 0.38); their winding numbers add up and
+# would make a false solid beside them. A box without its lid: 0.82, without lid and a side: 0.61.
+ENCLOSING = 0.4
 
 
 def _enclosing_parts(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray] | None:
@@ -243,7 +244,8 @@ def _enclosing_parts(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray] | N
         trimesh.repair.fix_winding(part)
         corners = part.triangles - part.vertices.mean(axis=0)  # (F, 3, 3)
         volume = float(np.einsum("ij,ij->i", corners[:, 0], np.cross(corners[:, 1], corners[:, 2])).sum()) / 6
-        if abs(volume) < ENCLOSING * float(np.prod(part.extents)) or volume == 0:
+        extents = part.extents
+        if extents.min() <= 1e-6 * extents.max() or abs(volume) < ENCLOSING * float(np.prod(extents)):
             continue
         part_faces = part.faces if volume > 0 else part.faces[:, ::-1]
         vertices.append(part.vertices)

@@ -86,14 +86,32 @@ def test_an_open_box_wound_inward_is_solid_all_the_same(wound):
     assert out.volume == pytest.approx(1.0, rel=0.05)
 
 
-def test_a_doubled_sheet_makes_no_solid_beside_it():
-    # A panel drawn twice, 5 mm apart and wound the same way: winding numbers that add up would
-    # exceed 1/2 far below it. Flat parts enclose nothing and are left to the sheet step.
-    quad = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]])
-    sheets = [trimesh.Trimesh(quad + (0, 0, z), [[0, 1, 2], [0, 2, 3]], process=False) for z in (0.0, 0.005)]
-    out = make_watertight(trimesh.util.concatenate(sheets), COARSE)
-    assert not out.contains([[0.0, 0.0, -0.1], [0.0, 0.0, -0.03], [0.0, 0.0, 0.1]]).any()
-    assert out.bounds[1, 2] - out.bounds[0, 2] < 0.1
+def _panel(corner, u, v) -> trimesh.Trimesh:
+    """A single-sided square sheet of 8 x 8 quads from `corner` along `u` and `v`."""
+    a, b = np.meshgrid(np.linspace(0, 1, 9), np.linspace(0, 1, 9), indexing="ij")
+    vertices = np.asarray(corner) + a.reshape(-1, 1) * np.asarray(u) + b.reshape(-1, 1) * np.asarray(v)
+    k = np.arange(81).reshape(9, 9)[:-1, :-1].ravel()
+    faces = np.concatenate([np.stack([k, k + 9, k + 10], 1), np.stack([k, k + 10, k + 1], 1)])
+    return trimesh.Trimesh(vertices, faces, process=False)
+
+
+@pytest.mark.parametrize("sheets", ["doubled panel", "L of two panels"])
+def test_sheets_beside_a_closed_part_make_no_false_solid(sheets):
+    # Winding numbers add up: a panel drawn twice (5 mm apart, wound alike) would pass 1/2 far below
+    # it, an L's corner would fill. A closed leg makes the winding step run over the whole box.
+    leg = trimesh.creation.box((0.07, 0.07, 0.8))
+    leg.apply_translation((-0.4, -0.4, -0.1))
+    if sheets == "doubled panel":
+        parts = [_panel((-0.5, -0.5, z), (1, 0, 0), (0, 1, 0)) for z in (-0.12, -0.115)]
+        probes = [[0.2, 0.2, -0.25], [0.2, 0.2, -0.4], [0.2, 0.2, 0.1]]
+    else:
+        parts = [_panel((-0.5, -0.5, 0.3), (1, 0, 0), (0, 1, 0)), _panel((0.5, -0.5, -0.5), (0, 1, 0), (0, 0, 0.8))]
+        probes = [[0.3, 0.2, 0.1], [0.4, 0.0, 0.2]]
+    out = make_watertight(trimesh.util.concatenate([*parts, leg]), COARSE)
+    assert out.is_watertight
+    assert not out.contains(probes).any()
+    h = 2 * COARSE.bound / COARSE.resolution  # each sheet a slab about 2 voxels thick, no more
+    assert out.volume < leg.volume + sum(p.area for p in parts) * 3 * COARSE.sheet_half_thickness * h
 
 
 def test_without_the_winding_number_an_open_box_is_a_thin_walled_cup():
