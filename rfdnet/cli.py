@@ -193,6 +193,8 @@ def _resolutions(text: str) -> tuple[int, ...]:
 def _cmd_shapes_import(args: argparse.Namespace) -> None:
     from rfdnet.data.shapes.library import import_library
 
+    if (Path(args.out) / "meta.json").is_file():
+        raise InputError(f"{args.out}: a dataset root; a shape library goes in a folder of its own")
     if args.labels and args.source != "sweethome3d":
         raise InputError("--labels is a table of Sweet Home 3D pieces: it needs --source sweethome3d")
     if args.source == "sweethome3d":

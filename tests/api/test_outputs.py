@@ -71,12 +71,18 @@ def test_a_command_keeps_what_a_user_has_at_its_output(command, inputs, tmp_path
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
-@pytest.mark.parametrize("command", ["prepare scannet", "shapes import"])
-def test_a_dataset_root_of_another_kind_is_no_place_to_resume(command, inputs, tmp_path, capsys):
+@pytest.mark.parametrize("command, kind", [("prepare scannet", "dataset"), ("shapes import", "dataset"),
+                                           ("prepare scannet", "library")])
+def test_a_folder_of_another_kind_is_no_place_to_resume(command, kind, inputs, tmp_path, capsys):
     import shutil
 
     out = tmp_path / "out"
-    shutil.copytree(inputs / "data", out)  # a synthetic dataset root: meta.json, scenes/, shapes/
+    if kind == "dataset":
+        shutil.copytree(inputs / "data", out)  # a synthetic dataset root: meta.json, scenes/, shapes/
+    else:  # a shape library of the user's
+        (out / "shapes").mkdir(parents=True)
+        (out / "index.json").write_text('{"version": 1, "shapes": []}')
+        (out / "import_log.jsonl").write_text("")
     before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
     args = [a.replace("{out}", str(out)).replace("{in}", str(inputs)) for a in COMMANDS[command][0]]
     assert main(args) == 2

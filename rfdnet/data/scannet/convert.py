@@ -27,7 +27,7 @@ from rfdnet.classes import CLASS_NAMES
 from rfdnet.data.scannet.ply import read_ply
 from rfdnet.data.scannet.scan2cad import CadFrame, CadModel, ScanAnnotation, cad_box, cad_frame, load_annotations
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, scene_path, write_meta, write_split
-from rfdnet.data.shapes.library import LIBRARY_MARKERS, ImportConfig, ModelItem, import_library
+from rfdnet.data.shapes.library import ImportConfig, ModelItem, import_library
 from rfdnet.data.shapes.shapenet import MODEL_AXES, shapenet_items
 from rfdnet.errors import InputError
 from rfdnet.fileio import read_json, resumable_dir, write_text
@@ -347,10 +347,12 @@ def prepare_scannet(
         raise InputError(f"workers must be >= 1, got {workers}")
     annotations = load_annotations(scan2cad)
     lists = split_lists(config.split_list)
-    resumable_dir(out, (REPORT_NAME, "meta.json", *LIBRARY_MARKERS), "a converted ScanNet root")
+    resumable_dir(out, ("meta.json", REPORT_NAME), "a converted ScanNet root")
     meta = read_meta(out) if (out / "meta.json").is_file() else {"source": SOURCE}
     if not isinstance(meta, dict) or meta.get("source") != SOURCE:
         raise InputError(f"{out}: a dataset root of another source; choose a new folder")
+    params = {"scannet": str(scans_dir), "scan2cad": str(scan2cad), "shapenet": str(shapenet), **asdict(config)}
+    write_meta(out, SOURCE, params)  # first: from here on the folder is this conversion's, to resume
     wanted = list(dict.fromkeys(s for split in SPLITS for s in lists[split]))
     present = [s for s in wanted if (scans_dir / s).is_dir()]
     outside = sorted(set(p.name for p in scans_dir.iterdir() if p.is_dir()) - set(wanted))
@@ -378,8 +380,6 @@ def prepare_scannet(
 
     for split in SPLITS:
         write_split(out, split, [s for s in lists[split] if s in details])
-    params = {"scannet": str(scans_dir), "scan2cad": str(scan2cad), "shapenet": str(shapenet), **asdict(config)}
-    write_meta(out, SOURCE, params)
     report = {
         "split_list": config.split_list,
         "splits": {split: sum(s in details for s in lists[split]) for split in SPLITS},

@@ -45,7 +45,9 @@ from rfdnet.fileio import remove_temporaries, resumable_dir, write_text
 INDEX_FILE = "index.json"
 ERRORS_FILE = "errors.json"
 LOG_FILE = "import_log.jsonl"
-LIBRARY_MARKERS = (INDEX_FILE, LOG_FILE)  # a library: import_library writes its index first
+# A library (import_library writes its index first), or the dataset root that `prepare scannet` imports
+# its shapes into (meta.json first); `rfdnet shapes import` refuses dataset roots itself.
+LIBRARY_MARKERS = (INDEX_FILE, LOG_FILE, "meta.json")
 LIBRARY_VERSION = 1
 
 
