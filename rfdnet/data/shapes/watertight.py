@@ -54,6 +54,12 @@ class WatertightConfig:
     winding_number: bool = True      # step 2's winding-number inside (False: the flood fill alone)
     seed: int = 0                    # surface sampling for the nearest-triangle search
 
+    def __post_init__(self) -> None:
+        # The winding step reads each point's number off its even grid corner, up to sqrt(3) voxels
+        # away: no triangle may lie between them.
+        if self.winding_number and not self.close_radius > np.sqrt(3):
+            raise ValueError(f"close_radius must exceed sqrt(3) voxels with the winding number, got {self.close_radius}")
+
 
 @dataclass
 class _Grid:
