@@ -5,6 +5,7 @@ Layout of a library folder LIB:
 index.json            one entry per imported shape: id, class, source, licence, author, size...
 errors.json           one entry per model that failed, with the reason
 import_log.jsonl      one line per model attempted: id, status, seconds, time stamp
+.import.lock          held (flock) by the import running in the library
 shapes/<id>.npz/.ply  occupancy + surface samples and the watertight mesh (DESIGN.md shape files)
 ```
 Each model is loaded in canonical axes by its source, fitted to the unit box, made watertight
@@ -16,6 +17,8 @@ a run killed at any point and run again leaves the same bytes as one that was ne
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import multiprocessing
 import os
@@ -28,7 +31,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 import numpy as np
 import trimesh
@@ -45,9 +48,10 @@ from rfdnet.fileio import remove_temporaries, resumable_dir, write_text
 INDEX_FILE = "index.json"
 ERRORS_FILE = "errors.json"
 LOG_FILE = "import_log.jsonl"
+LOCK_FILE = ".import.lock"
 # A library (import_library writes its index first), or the dataset root that `prepare scannet` imports
 # its shapes into (meta.json first); `rfdnet shapes import` refuses dataset roots itself.
-LIBRARY_MARKERS = (INDEX_FILE, LOG_FILE, "meta.json")
+LIBRARY_MARKERS = (INDEX_FILE, LOG_FILE, LOCK_FILE, "meta.json")
 LIBRARY_VERSION = 1
 
 
@@ -175,58 +179,70 @@ def import_library(
     if workers < 1:
         raise InputError(f"workers must be at least 1, got {workers}")
     resumable_dir(root, LIBRARY_MARKERS, "a shape library")
-    log = log or (lambda line: print(line, flush=True))
-    index = {e["id"]: e for e in read_index(root, missing_ok=True)}
-    errors = {e["id"]: e for e in _read_json_list(root / ERRORS_FILE, "errors")}
-    shapes = root / "shapes"
-    done = {i.shape_id for i in items if not force and i.shape_id in index
-            and (shapes / f"{i.shape_id}.npz").is_file() and (shapes / f"{i.shape_id}.ply").is_file()}
-    todo = [i for i in items if i.shape_id not in done]
-    for folder in (root, shapes):  # half-written files of a killed run
-        if folder.is_dir():
-            remove_temporaries(folder)
-    report = ImportReport(imported=[], skipped=[i.shape_id for i in items if i.shape_id in done], failed={})
-    log(f"shapes import: {len(items)} models, {len(done)} already in {root}, {len(todo)} to import "
-        f"with {workers} worker{'s' if workers > 1 else ''}")
+    with _exclusive(root):  # two imports into one library would drop each other's index entries
+        log = log or (lambda line: print(line, flush=True))
+        index = {e["id"]: e for e in read_index(root, missing_ok=True)}
+        errors = {e["id"]: e for e in _read_json_list(root / ERRORS_FILE, "errors")}
+        shapes = root / "shapes"
+        done = {i.shape_id for i in items if not force and i.shape_id in index
+                and (shapes / f"{i.shape_id}.npz").is_file() and (shapes / f"{i.shape_id}.ply").is_file()}
+        todo = [i for i in items if i.shape_id not in done]
+        for folder in (root, shapes):  # half-written files of a killed run
+            if folder.is_dir():
+                remove_temporaries(folder)
+        report = ImportReport(imported=[], skipped=[i.shape_id for i in items if i.shape_id in done], failed={})
+        log(f"shapes import: {len(items)} models, {len(done)} already in {root}, {len(todo)} to import "
+            f"with {workers} worker{'s' if workers > 1 else ''}")
 
-    def write_reports() -> None:
-        _write_index(root, index)
-        doc = {"errors": sorted(errors.values(), key=lambda e: e["id"])}
-        write_text(root / ERRORS_FILE, json.dumps(doc, indent=1) + "\n")
+        def write_reports() -> None:
+            _write_index(root, index)
+            doc = {"errors": sorted(errors.values(), key=lambda e: e["id"])}
+            write_text(root / ERRORS_FILE, json.dumps(doc, indent=1) + "\n")
 
-    write_reports()  # the folder is a library from here on: a run killed now resumes in it
-    last_write = time.monotonic()
+        write_reports()  # the folder is a library from here on: a run killed now resumes in it
+        last_write = time.monotonic()
 
-    def record(result: dict) -> None:
-        nonlocal last_write
-        item = by_id[result["id"]]
-        n = len(report.imported) + len(report.failed) + 1
-        if result["status"] == "ok":
-            index[item.shape_id] = result["entry"]
-            errors.pop(item.shape_id, None)
-            report.imported.append(item.shape_id)
-            log(f"[{n}/{len(todo)}] {item.shape_id} ({result['entry']['class']}): {result['seconds']:.1f} s, "
-                f"{result['entry']['faces']} faces")
-        else:
-            errors[item.shape_id] = {"id": item.shape_id, "source": item.source, "name": item.name,
-                                     "origin": item.origin, "reason": result["reason"]}
-            report.failed[item.shape_id] = result["reason"]
-            log(f"[{n}/{len(todo)}] {item.shape_id}: FAILED after {result['seconds']:.1f} s: {result['reason']}")
-        with open(root / LOG_FILE, "a") as f:
-            f.write(json.dumps({"id": item.shape_id, "status": result["status"], "seconds": result["seconds"],
-                                "time": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
-        # A killed run resumes from the last index written: after every model while the index is
-        # small, every half minute once it is ShapeNet-sized (megabytes).
-        if len(index) < 2000 or time.monotonic() - last_write > 30:
+        def record(result: dict) -> None:
+            nonlocal last_write
+            item = by_id[result["id"]]
+            n = len(report.imported) + len(report.failed) + 1
+            if result["status"] == "ok":
+                index[item.shape_id] = result["entry"]
+                errors.pop(item.shape_id, None)
+                report.imported.append(item.shape_id)
+                log(f"[{n}/{len(todo)}] {item.shape_id} ({result['entry']['class']}): {result['seconds']:.1f} s, "
+                    f"{result['entry']['faces']} faces")
+            else:
+                errors[item.shape_id] = {"id": item.shape_id, "source": item.source, "name": item.name,
+                                         "origin": item.origin, "reason": result["reason"]}
+                report.failed[item.shape_id] = result["reason"]
+                log(f"[{n}/{len(todo)}] {item.shape_id}: FAILED after {result['seconds']:.1f} s: {result['reason']}")
+            with open(root / LOG_FILE, "a") as f:
+                f.write(json.dumps({"id": item.shape_id, "status": result["status"], "seconds": result["seconds"],
+                                    "time": time.strftime("%Y-%m-%dT%H:%M:%S")}) + "\n")
+            # A killed run resumes from the last index written: after every model while the index is
+            # small, every half minute once it is ShapeNet-sized (megabytes).
+            if len(index) < 2000 or time.monotonic() - last_write > 30:
+                write_reports()
+                last_write = time.monotonic()
+
+        try:
+            _run_pool(todo, str(root), config, workers, record)
+        finally:  # an interrupted run keeps what it finished
             write_reports()
-            last_write = time.monotonic()
+        log(f"shapes import: {report.summary()}")
+        return report
 
-    try:
-        _run_pool(todo, str(root), config, workers, record)
-    finally:  # an interrupted run keeps what it finished
-        write_reports()
-    log(f"shapes import: {report.summary()}")
-    return report
+
+@contextlib.contextmanager
+def _exclusive(root: Path) -> Iterator[None]:
+    """Hold the library's lock file (fcntl.flock, released with the process) while importing."""
+    with open(root / LOCK_FILE, "a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"{root}: another shapes import is running in it") from None
+        yield
 
 
 def _run_pool(todo: list[ModelItem], root: str, config: ImportConfig, workers: int,

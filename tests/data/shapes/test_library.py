@@ -266,3 +266,24 @@ def test_a_label_table_needs_the_sweet_home_3d_source(tmp_path, capsys):
     code = main(["shapes", "import", "--source", "meshes", "--root", str(tmp_path), "--class-map", "map.json",
                  "--labels", str(tmp_path / "labels.csv"), "--out", str(tmp_path / "lib")])
     assert code == 2 and "--labels is a table of Sweet Home 3D pieces" in capsys.readouterr().err
+
+
+def test_a_second_import_into_a_library_in_use_is_refused(tmp_path):
+    import fcntl
+
+    from rfdnet.data.shapes.library import LOCK_FILE
+
+    root = tmp_path / "meshes"
+    root.mkdir()
+    chair(up_axis=2, back_sign=1).export(root / "c.off")
+    class_map = tmp_path / "map.json"
+    class_map.write_text(json.dumps({"classes": {"*": "chair"}, "up": "+z", "front": "+x"}))
+    lib = tmp_path / "lib"
+    lib.mkdir()
+    with open(lib / LOCK_FILE, "a") as running:  # as an import in another process holds it
+        fcntl.flock(running, fcntl.LOCK_EX)
+        with pytest.raises(InputError, match="another shapes import is running"):
+            import_library(lib, mesh_items(root, class_map), config=FAST, log=lambda line: None)
+    assert not (lib / "shapes").exists()
+    assert import_library(lib, mesh_items(root, class_map), config=FAST, log=lambda line: None).imported
+
