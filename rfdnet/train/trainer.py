@@ -213,7 +213,8 @@ def train(
     """Train `stage` on the train split of `data_root`, validating on its val split, into `run_dir`.
 
     `run_dir` with a checkpoint in it is refused unless `resume` (continue from last.pt) or `force`
-    (delete the run's files and start over); so is, unless `force`, one holding files of no run. `device` is "cpu", "cuda" or None (CUDA if present).
+    (delete the run's files and start over); so is, unless `force`, one holding files of no run.
+    `device` is "cpu", "cuda" or None (CUDA if present).
     Under torchrun (RANK / WORLD_SIZE / LOCAL_RANK set) this joins the process group and trains
     with DistributedDataParallel; `config.train.batch_size` is the global batch. `init`: the
     checkpoint a shape stage starts from (a detection run's for completion; required unless resuming).
