@@ -112,8 +112,12 @@ def _non_negative_float(text: str) -> float:
 
 def _cmd_synth(args: argparse.Namespace) -> None:
     from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
-    from rfdnet.data.synth.randomize import RandomizeConfig
+    from rfdnet.data.synth.randomize import RandomizeConfig, load_randomize_config
     from rfdnet.data.synth.room import LAYOUTS
+
+    randomize = None
+    if args.randomize is not None:
+        randomize = load_randomize_config(args.randomize) if args.randomize else RandomizeConfig()
 
     config = SynthConfig(
         num_scenes=args.scenes,
@@ -125,7 +129,7 @@ def _cmd_synth(args: argparse.Namespace) -> None:
         library_keep=tuple(args.library_keep),
         library_drop=tuple(args.library_drop),
         room=LAYOUTS[args.layout],
-        randomize=RandomizeConfig() if args.randomize else None,
+        randomize=randomize,
         sensor=args.sensor,
     )
     generate_dataset(Path(args.out), config, workers=args.workers)
@@ -327,10 +331,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--layout", choices=("walls", "scatter"), default="walls",
                    help="walls: furnished as people do (default); scatter: small rooms packed with objects "
                         "anywhere at any heading")
-    p.add_argument("--randomize", action="store_true",
+    p.add_argument("--randomize", nargs="?", const="", default=None, metavar="FILE.yaml",
                    help="draw shape proportions and warps, the camera's noise, range, height and views, and "
                         "how crowded the room is and how many objects leave the walls, anew per room "
-                        "(training data that generalizes)")
+                        "(training data that generalizes); FILE.yaml sets the ranges (RandomizeConfig's "
+                        "fields, e.g. recipes/generalize/randomize-layout-sensor.yaml)")
     p.add_argument("--sensor", choices=("walk", "tripod", "fused"), default="walk",
                    help="walk: a hand-held depth camera (default); tripod: a terrestrial laser scanner from 2-4 "
                         "stations; fused: ScanNet-like, the vertices of the walk's frames fused into a mesh")

@@ -298,6 +298,15 @@ def load_config(path: str | os.PathLike) -> RfDNetConfig:
         raise InputError(f"{path}: {exc}") from None
 
 
+def read_config(cls: type, path: str | os.PathLike) -> Any:
+    """Config dataclass `cls` from a YAML file of its fields (one `base:` deep, as load_config)."""
+    data = _read_yaml_with_base(Path(path), ())
+    try:
+        return config_from_dict(cls, data)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
 def _read_yaml_with_base(path: Path, seen: tuple[Path, ...]) -> dict:
     if not path.is_file():
         raise InputError(f"{path}: no such config file")

@@ -27,7 +27,8 @@ from tqdm import tqdm
 from rfdnet.classes import CLASS_NAMES, NUM_CLASSES
 from rfdnet.data.scene import SPLITS, Scene, read_meta, save_scene, save_shape, scene_path, write_meta, write_split
 from rfdnet.data.synth.fusion import FusedConfig, scan_fused
-from rfdnet.data.synth.randomize import RandomizeConfig, RandomizedSource, draw_room, draw_scanner, randomize_rng
+from rfdnet.data.synth.randomize import (LATER_FIELDS, RandomizeConfig, RandomizedSource, draw_room, draw_scanner,
+                                         draw_sensor, randomize_rng)
 from rfdnet.data.synth.room import LAYOUT_RULES, RoomConfig, RoomLayout, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
@@ -155,7 +156,9 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
         draws = randomize_rng(config.seed, index)
         config = replace(config, scanner=draw_scanner(config.scanner, draws, config.randomize),
                          room=draw_room(config.room, draws, config.randomize))
-        source = RandomizedSource(source, draws, config.randomize)
+        config = replace(config, sensor=draw_sensor(config.sensor, draws, config.randomize))  # after: old bytes
+        if config.randomize.warps_shapes:
+            source = RandomizedSource(source, draws, config.randomize)
     layout = generate_layout(source, rng, config.room)
     points, instances, views = scan_layout(layout, rng, config)
 
@@ -186,6 +189,10 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
             record["scanner"] = json.loads(json.dumps(asdict(config.scanner)))
         record["room_rule"] = {"layout": config.room.layout, "loose": config.room.loose,
                                "area_per_object": config.room.area_per_object}
+        if config.randomize.room_scale != LATER_FIELDS["room_scale"]:
+            record["room_rule"]["side"] = list(config.room.side)
+        if config.randomize.tripod_share > 0:
+            record["sensor"] = config.sensor
     return scene, [o.shape for o in kept], record
 
 
@@ -342,13 +349,18 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
             del params[key]
     if params["randomize"] is None:
         del params["randomize"]
+    else:
+        for key, default in LATER_FIELDS.items():
+            if getattr(config.randomize, key) == default:
+                del params["randomize"][key]
     if params["room"]["layout"] == "walls":
         del params["room"]["layout"]
     if params["room"]["loose"] == 0.0:
         del params["room"]["loose"]
     # The sensor and its settings, only for another than the walk; the walk's live in "scanner".
+    drawn = {"tripod"} if config.randomize is not None and config.randomize.tripod_share > 0 else set()
     for sensor in ("tripod", "fused"):
-        if config.sensor != sensor:
+        if config.sensor != sensor and sensor not in drawn:
             del params[sensor]
     if config.sensor == "walk":
         del params["sensor"]

@@ -7,8 +7,10 @@ and warped (tapered and leaned) by a map of space that is one-to-one and keeps o
 watertight mesh stays watertight and every occupancy label stays true after the same map; the
 walking camera's noise, outliers, range, height, pitch and number of views are drawn per room;
 so are how crowded a room is and how many of its floor objects leave their class's rule (a table
-or a cabinet anywhere, at any heading). The "scatter" rule (every object loose, small rooms packed
-full) stays a layout no randomized room is made by.
+or a cabinet anywhere, at any heading), and, where a recipe asks (`rfdnet synth --randomize
+FILE.yaml`), how large the room is and which sensor scans it. The "scatter" rule (largest first,
+every object loose, small rooms packed full) stays a rule no randomized room is made by, even where
+the drawn crowding reaches its.
 
 The camera draws apply to the walk and to the fused sensor's frames; the tripod keeps its own.
 The draws come from their own stream, seeded by (seed, room), so a dataset without randomization
@@ -23,7 +25,9 @@ import numpy as np
 import trimesh
 import trimesh.remesh
 
+from rfdnet.config import read_config
 from rfdnet.data.scene import ShapeSamples
+from rfdnet.errors import InputError
 from rfdnet.geometry.transforms import QUERY_BOUND
 from rfdnet.data.synth.room import RoomConfig
 from rfdnet.data.synth.scanner import ScannerConfig
@@ -51,6 +55,29 @@ class RandomizeConfig:
     # The layout (RoomConfig under the "walls" rule); ranges, drawn per room
     loose: tuple[float, float] = (0.0, 0.5)               # chance a floor object leaves its rule
     area_per_object: tuple[float, float] = (1.5, 3.5)     # m^2 of floor per object (walls: 2.5)
+    room_scale: tuple[float, float] = (1.0, 1.0)          # the room's side range times this factor
+    # The sensor: the chance that a room of the walking camera is scanned by the tripod instead
+    tripod_share: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.tripod_share <= 1.0:
+            raise InputError(f"randomize: tripod_share is a chance in [0, 1], got {self.tripod_share}")
+        if not 0.0 < self.room_scale[0] <= self.room_scale[1]:
+            raise InputError(f"randomize: room_scale must be a range of factors > 0, got {list(self.room_scale)}")
+
+    @property
+    def warps_shapes(self) -> bool:
+        return bool(self.stretch or self.taper or self.lean)
+
+
+# Fields added after the first randomized datasets: recorded in meta.json only when set, and drawn
+# only when set, so those datasets keep their bytes.
+LATER_FIELDS = {"room_scale": (1.0, 1.0), "tripod_share": 0.0}
+
+
+def load_randomize_config(path: str) -> RandomizeConfig:
+    """The RandomizeConfig of a YAML file of its fields (unknown keys and bad values: InputError)."""
+    return read_config(RandomizeConfig, path)
 
 
 def randomize_rng(seed: int, index: int) -> np.random.Generator:
@@ -131,9 +158,20 @@ def draw_scanner(base: ScannerConfig, rng: np.random.Generator, config: Randomiz
 
 
 def draw_room(base: RoomConfig, rng: np.random.Generator, config: RandomizeConfig) -> RoomConfig:
-    """A "walls" room for one room: `base` with its crowding and its share of loose objects drawn;
-    another rule is returned as it is."""
+    """A "walls" room for one room: `base` with its crowding, its share of loose objects and (where
+    room_scale is a range) its size drawn; another rule is returned as it is."""
     if base.layout != "walls":
         return base
-    return replace(base, loose=float(rng.uniform(*config.loose)),
+    room = replace(base, loose=float(rng.uniform(*config.loose)),
                    area_per_object=float(rng.uniform(*config.area_per_object)))
+    if config.room_scale != LATER_FIELDS["room_scale"]:
+        scale = float(rng.uniform(*config.room_scale))
+        room = replace(room, side=(base.side[0] * scale, base.side[1] * scale))
+    return room
+
+
+def draw_sensor(base: str, rng: np.random.Generator, config: RandomizeConfig) -> str:
+    """The sensor of one room: the tripod with chance tripod_share where `base` is the walk."""
+    if base != "walk" or config.tripod_share == 0.0:
+        return base
+    return "tripod" if rng.random() < config.tripod_share else base

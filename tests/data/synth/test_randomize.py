@@ -1,5 +1,6 @@
 """`rfdnet synth --randomize`: warped shapes keep true labels; cameras and rooms drawn per room; same bytes."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -10,7 +11,8 @@ from rfdnet.cli import main
 from rfdnet.data.scene import read_meta
 from rfdnet.data.synth.dataset import SynthConfig, generate_dataset
 from rfdnet.data.synth.furniture import ProceduralSource
-from rfdnet.data.synth.randomize import RandomizeConfig, deform_shape, draw_room, draw_scanner, warp_points
+from rfdnet.data.synth.randomize import (RandomizeConfig, deform_shape, draw_room, draw_scanner, draw_sensor,
+                                         warp_points)
 from rfdnet.data.synth.room import LAYOUTS, RoomConfig, generate_layout
 from rfdnet.data.synth.scanner import ScannerConfig
 from tests.data.synth.test_dataset import _files
@@ -114,3 +116,56 @@ def test_randomized_synth_same_bytes_and_recorded(tmp_path):
 def test_cli_randomize(tmp_path):
     assert main(["synth", "--out", str(tmp_path / "r"), "--scenes", "1", "--points", "2000", "--randomize"]) in (None, 0)
     assert "randomize" in read_meta(tmp_path / "r")["params"]
+
+
+def test_later_fields_draw_nothing_at_their_defaults():
+    """room_scale and tripod_share came after the first randomized datasets: left at their defaults,
+    they take no draw from the room's stream, so those datasets keep their bytes."""
+    config = RandomizeConfig()
+    rng, twin = np.random.default_rng(3), np.random.default_rng(3)
+    room = draw_room(RoomConfig(), rng, config)
+    assert draw_sensor("walk", rng, config) == "walk" and room.side == RoomConfig().side
+    twin.uniform(size=2)  # loose and crowding
+    assert rng.random() == twin.random()
+
+
+def test_room_size_and_sensor_drawn_when_asked():
+    config = RandomizeConfig(room_scale=(0.5, 0.8), tripod_share=0.5)
+    base = RoomConfig()
+    rooms = [draw_room(base, np.random.default_rng(s), config) for s in range(40)]
+    scales = np.array([r.side[1] / base.side[1] for r in rooms])
+    assert 0.5 <= scales.min() and scales.max() <= 0.8 and np.ptp(scales) > 0.15
+    assert all(np.isclose(r.side[0] / base.side[0], r.side[1] / base.side[1]) for r in rooms)
+    sensors = [draw_sensor("walk", np.random.default_rng(s), config) for s in range(200)]
+    assert 70 < sensors.count("tripod") < 130 and set(sensors) == {"walk", "tripod"}
+    # Only the walk gives way: a dataset of another sensor keeps it in every room.
+    assert {draw_sensor("fused", np.random.default_rng(s), RandomizeConfig(tripod_share=1.0)) for s in range(9)} == {"fused"}
+
+
+@pytest.mark.parametrize("text, match", [
+    ("tripod_share: 1.5\n", "tripod_share is a chance"),
+    ("room_scale: [0.9, 0.5]\n", "room_scale must be a range"),
+    ("tilt: 0.3\n", "unknown config key 'tilt'"),
+    ("loose: 0.3\n", "expected a list"),
+])
+def test_a_bad_randomize_file_is_one_line_and_exit_2(tmp_path, capsys, text, match):
+    (tmp_path / "r.yaml").write_text(text)
+    assert main(["synth", "--out", str(tmp_path / "out"), "--scenes", "1", "--randomize", str(tmp_path / "r.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert match in err and len(err.splitlines()) == 1 and str(tmp_path / "r.yaml") in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_randomize_file_sets_the_draws_and_records_them(tmp_path):
+    """Shapes left unwarped, every room by the tripod: meta.json records the fields and the
+    tripod's settings, each room its sensor and size."""
+    (tmp_path / "r.yaml").write_text("stretch: 0.0\ntaper: 0.0\nlean: 0.0\nroom_scale: [0.8, 0.9]\ntripod_share: 1.0\n")
+    assert not RandomizeConfig(stretch=0.0, taper=0.0, lean=0.0).warps_shapes and RandomizeConfig().warps_shapes
+    assert main(["synth", "--out", str(tmp_path / "r"), "--scenes", "1", "--points", "2000",
+                 "--randomize", str(tmp_path / "r.yaml")]) in (None, 0)
+    params = read_meta(tmp_path / "r")["params"]
+    assert params["randomize"]["tripod_share"] == 1.0 and params["randomize"]["room_scale"] == [0.8, 0.9]
+    assert "tripod" in params
+    layout = json.loads((tmp_path / "r" / "layouts" / "synth_00000.json").read_text())
+    assert layout["sensor"] == "tripod" and "scanner" not in layout
+    assert 0.8 * RoomConfig().side[1] <= layout["room_rule"]["side"][1] <= 0.9 * RoomConfig().side[1]
