@@ -96,7 +96,8 @@ def _raw_metadata(path: Path) -> dict[str, str]:
 
 def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
     """The decoded metadata of a weights file: format_version, config (dict, the RfDNetConfig with
-    its inference section), mean_sizes (NC, 3), stages (list), training (dict or None). A missing
+    its inference section), mean_sizes (NC, 3), stages (list), training (dict or None), sha256 (the
+    digest of its tensors and metadata, or None in files from before it). A missing
     or foreign file raises InputError."""
     path = Path(path)
     raw = _raw_metadata(path)
@@ -110,6 +111,7 @@ def read_metadata(path: str | os.PathLike) -> dict[str, Any]:
             "mean_sizes": np.asarray(json.loads(raw["mean_sizes"]), dtype=np.float32),
             "stages": json.loads(raw["stages"]),
             "training": json.loads(raw["training"]) if "training" in raw else None,
+            "sha256": raw.get("sha256"),
         }
     except (KeyError, ValueError) as exc:
         raise InputError(f"{path}: damaged weights metadata ({first_line(exc)})") from None

@@ -111,9 +111,14 @@ def _load_init(path: Path) -> dict:
     if path.suffix != ".safetensors":
         checkpoint = load_checkpoint(path)
         return {**checkpoint, "stages": checkpoint_stages(checkpoint)}
-    network = load_weights(path)
-    return {"model": network.state_dict(), "mean_sizes": network.detector.mean_sizes.cpu(),
-            "stages": read_metadata(path)["stages"], "config": config_to_dict(network.config)}
+    with torch.random.fork_rng(devices=[]):  # building the network must not move the run's seeded draws
+        network = load_weights(path)
+    stages = read_metadata(path)["stages"]
+    # A detector's weights file (export-weights of a detection run) carries an untrained shape
+    # branch: start the shape stage's own, as from the detection run's checkpoint.
+    model = network.detector.state_dict() if list(stages) == ["detection"] else network.state_dict()
+    return {"model": model, "mean_sizes": network.detector.mean_sizes.cpu(),
+            "stages": stages, "config": config_to_dict(network.config)}
 
 
 # Settings that change what a network computes without changing its weights' shapes: an --init
@@ -126,7 +131,9 @@ def init_differences(initial: dict, config: RfDNetConfig) -> list[str]:
     if "config" not in initial:
         return []
     stored = config_from_stored(initial["config"])
-    return [f"{section}.{key}" for section, keys in _SAME_SHAPES.items() for key in keys
+    detector_only = "model" in initial and _holds_detector_only(initial["model"])
+    sections = ("detector",) if detector_only else tuple(_SAME_SHAPES)
+    return [f"{section}.{key}" for section in sections for key in _SAME_SHAPES[section]
             if getattr(getattr(stored, section), key) != getattr(getattr(config, section), key)]
 
 

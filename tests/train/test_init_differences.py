@@ -15,3 +15,11 @@ def test_switches_that_keep_the_weights_shapes_are_compared():
     c2 = dataclasses.replace(config, shape=dataclasses.replace(config.shape, skip_propagation="points"))
     assert init_differences({"config": config_to_dict(config)}, c2) == ["shape.skip_propagation"]
     assert init_differences({}, config) == []
+
+
+def test_a_detector_alone_is_compared_on_the_detector_switches_only():
+    config = RfDNetConfig()
+    c2 = dataclasses.replace(config, shape=dataclasses.replace(config.shape, skip_propagation="points"),
+                             detector=dataclasses.replace(config.detector, fps="approximate"))
+    detector_only = {"config": config_to_dict(config), "model": {"backbone.sa1.weight": None}}
+    assert init_differences(detector_only, c2) == ["detector.fps"]

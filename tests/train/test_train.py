@@ -269,3 +269,21 @@ def test_init_detector_replaces_only_the_detector_weights():
         _replace_detector(detection_run, detection_run, "det.pt")
     with pytest.raises(InputError, match="holds no detector weights"):
         _replace_detector(shape_run, {"model": {"decoder.w": torch.ones(3)}, "mean_sizes": None}, "shape.pt")
+
+
+def test_a_shape_stage_starts_alike_from_a_detection_run_or_its_weights_file(tmp_path):
+    """export-weights of a detection run holds an untrained shape branch: a shape stage started from
+    that file trains its own, as from the run's last.pt, even where its shape branch is built
+    otherwise (skip propagation c1 has no point encoder to load)."""
+    from rfdnet.train.checkpoint import export_checkpoint
+    from tests.conftest import tiny_shape, write_rooms
+
+    data_root = tmp_path / "rooms"
+    write_rooms(data_root, ["room", "room2"], ["train", "val"])
+    base = train_config(epochs=1, val_every=1)
+    detection = train(base, "detection", data_root, tmp_path / "det", device="cpu")
+    export_checkpoint(detection.run_dir / "last.pt", tmp_path / "det.safetensors")
+    shape = dataclasses.replace(base, shape=tiny_shape(skip_propagation="features"))
+    results = [train(shape, "joint", data_root, tmp_path / name, device="cpu", init=init)
+               for name, init in (("from-pt", detection.run_dir / "last.pt"), ("from-file", tmp_path / "det.safetensors"))]
+    _assert_same_tensors(*(dict(r.model.state_dict()) for r in results))
