@@ -184,6 +184,30 @@ def _cmd_bench(args: argparse.Namespace) -> None:
               command=" ".join(["rfdnet bench", *flags] + (["--force"] if args.force else [])))
 
 
+def _cmd_experiments(args: argparse.Namespace) -> None:
+    from rfdnet.commands.experiments import estimate_grid, load_scale, run_grid
+
+    if args.estimate:
+        estimates = estimate_grid(args.scale, args.out, shape_library=args.shape_library)
+        for e in estimates:
+            print(f"{e.run}: {e.step_seconds:.2f} s a step x {e.steps} steps = {e.hours:.2f} h")
+        hours, seeds = sum(e.hours for e in estimates), len(load_scale(args.scale)[0].seeds)
+        print(f"training: {hours:.1f} h a seed, {hours * seeds:.1f} h for the grid's {seeds} seeds on this machine "
+              "(validation and scoring not included)")
+        return
+
+    flags = [f"--scale {args.scale}", f"--out {args.out}"] + [f"--{k} {v}" for k, v in (
+        ("shape-library", args.shape_library), ("only", args.only), ("page", args.page)) if v is not None]
+    if args.nproc_per_node != 1:
+        flags += [f"--nproc-per-node {args.nproc_per_node}"]
+    report = run_grid(args.scale, args.out, shape_library=args.shape_library, only=args.only,
+                      nproc_per_node=args.nproc_per_node, device=args.device, page=args.page,
+                      command=" ".join(["rfdnet experiments paper", *flags]))
+    print(f"trained {len(report.trained)} runs, scored {len(report.scored)} cells; {report.done_runs} of "
+          f"{report.total_runs} runs and {report.done_cells} of {report.total_cells} cells done in {args.out}"
+          + (f"; wrote {args.page}" if args.page else ""))
+
+
 def _resolutions(text: str) -> tuple[int, ...]:
     try:
         values = tuple(int(p) for p in text.split(","))
@@ -356,6 +380,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_mesh_args(p)
     p.add_argument("--force", action="store_true", help="replace an existing output folder")
     p.set_defaults(func=_cmd_demo)
+
+    p = sub.add_parser("experiments", help="train and score the paper's analysis experiments (Tables 1-7) from scratch")
+    p.add_argument("grid", choices=("paper",), help="paper: the grid of the paper's Tables 1-7")
+    p.add_argument("--scale", default="cpu",
+                   help="tiny (seconds; its figures mean nothing), cpu (sized for a day of 2 cores; default), paper "
+                        "(the paper's sizes, for GPUs), or a YAML file of GridScale's fields")
+    p.add_argument("--out", required=True, help="grid folder: rooms, runs, scores; run again to resume")
+    p.add_argument("--shape-library", default=None, help="rooms with half their furniture from this library")
+    p.add_argument("--only", default=None, metavar="TEXT", help="only the cells whose run name contains TEXT")
+    p.add_argument("--nproc-per-node", type=int, default=1,
+                   help="train each run under torchrun with this many processes (default 1: in this process)")
+    p.add_argument("--device", choices=("cpu", "cuda"), default=None, help="default: cuda when available")
+    p.add_argument("--page", default=None, help="write the tables page here, e.g. docs/results/paper-tables.md")
+    p.add_argument("--estimate", action="store_true",
+                   help="train nothing: time a few steps of each run of one seed on the grid's rooms and print "
+                        "the hours each run would take on this machine")
+    p.set_defaults(func=_cmd_experiments)
 
     p = sub.add_parser("bench", help="time each stage of a prediction on this machine, against objects and points")
     p.add_argument("--out", default="bench_out", help="output folder: report.md, bench.json, objects.png, "

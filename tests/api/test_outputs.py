@@ -49,6 +49,8 @@ COMMANDS = {
                               "test", "--out", "{out}.md", "--write-weights", "{out}"], False),
     "prepare scannet": (["prepare", "scannet", "--scannet", "{in}/scans", "--scan2cad", "{in}/scan2cad.json",
                          "--shapenet", "{in}/shapenet", "--out", "{out}"], True),
+    "experiments": (["experiments", "paper", "--scale", "tiny", "--out", "{out}", "--only", "det-boxnet-2k-s0"], True),
+    "experiments --page": (["experiments", "paper", "--scale", "tiny", "--out", "{out}.grid", "--page", "{out}"], False),
     "shapes import": (["shapes", "import", "--source", "meshes", "--root", "{in}/meshes", "--class-map",
                        "{in}/map.json", "--out", "{out}"], True),
 }

@@ -1,0 +1,128 @@
+"""`rfdnet experiments paper`: the grid answers every table, trains and scores from scratch, resumes,
+runs its training under torchrun with 2 gloo ranks, and judges claims by the seed spread."""
+
+import json
+
+import pytest
+
+from rfdnet.cli import main
+from rfdnet.commands.experiments import BACKBONE_ORDER, DROPOUTS, SKIPS, GridScale, load_scale, plan
+from rfdnet.commands.paper_tables import Stat, combine, verdict
+from rfdnet.errors import InputError
+from rfdnet.weights import read_metadata
+
+
+@pytest.mark.parametrize("name", ["tiny", "cpu", "paper"])
+def test_the_grid_answers_every_table_with_two_seeds(name):
+    scale, base, _ = load_scale(name)
+    runs, cells = plan(scale)
+    names = [r.name for r in runs]
+    assert len(names) == len(set(names)) and len(scale.seeds) >= 2
+    for k, run in enumerate(runs):  # a run comes after the run it starts from
+        assert run.init is None or run.init in names[:k]
+        assert (run.stage == "detection") == (run.init is None)
+    for seed in scale.seeds:
+        by_table = {t: [c.run for c in cells if t in c.tables and c.run.seed == seed] for t in
+                    ("t1", "t2", "t3", "t4", "t5", "t6", "t7")}
+        assert {(r.backbone, r.stage) for r in by_table["t4"]} == {
+            *((b, "joint") for b in BACKBONE_ORDER), ("votenet", "completion"),
+            *((b, "detection") for b in BACKBONE_ORDER if b != "votenet")}
+        assert {r.points for r in by_table["t5"]} == set(scale.points)
+        assert {r.dropout for r in by_table["t6"]} == set(DROPOUTS)
+        assert {r.skip for r in by_table["t7"]} == set(SKIPS) and all(r.stage == "joint" for r in by_table["t7"])
+        assert {r.stage for r in by_table["t1"]} == {"completion", "joint"}
+    # Each run's config is the network's with only its own factors and the scale's schedule changed.
+    run = next(r for r in runs if r.skip == "points" and r.seed == scale.seeds[1])
+    config = run.config(base, scale)
+    assert (config.shape.skip_propagation, config.shape.num_proposals, config.train.seed) == ("points", 10, run.seed)
+    assert config.train.epochs == scale.shape_epochs and config.detector.sa_mlps == base.detector.sa_mlps
+    if name == "paper":
+        assert (config.data.num_points, config.shape.align_to_unit_box, config.shape.detach_boxes) == (80000, False, False)
+        assert config.detector.fps == "exact" and scale.detection_epochs == 240
+
+
+def test_bad_scales_are_refused():
+    with pytest.raises(InputError, match="seeds must be distinct"):
+        GridScale(network="x", seeds=(0, 0))
+    with pytest.raises(InputError, match="points increasing"):
+        GridScale(network="x", points=(3, 2, 1))
+    with pytest.raises(InputError, match="unknown scale 'huge'; choose one of cpu, paper, tiny"):
+        load_scale("huge")
+
+
+def test_a_claim_holds_only_beyond_the_seed_spread():
+    assert verdict(Stat((30.0, 32.0)), Stat((20.0, 21.0))) == "holds"
+    assert verdict(Stat((20.0, 21.0)), Stat((30.0, 32.0))) == "does not hold"
+    # 1.5 apart on average, but the seeds of one cell span 3: within noise.
+    assert verdict(Stat((30.0, 33.0)), Stat((30.0, 30.0))) == "within noise here"
+    assert verdict(Stat((30.0,)), Stat((20.0, 21.0))).startswith("not judged")
+    assert combine(["holds", "holds"]) == "holds"
+    assert combine(["holds", "within noise here"]) == "within noise here"
+    assert combine(["within noise here", "does not hold"]) == "does not hold"
+    assert str(Stat((30.0, 33.0))) == "31.50 ± 1.50" and str(Stat(())) == "—"
+
+
+def _grid(tmp_path, *extra):
+    return main(["experiments", "paper", "--scale", "tiny", "--out", str(tmp_path / "grid"),
+                 "--page", str(tmp_path / "page.md"), *extra])
+
+
+def test_the_grid_trains_scores_and_resumes(tmp_path, capsys, one_thread):
+    """VoteNet's w/o and w/ joint cells of one seed (3 runs), then the same after interruptions."""
+    assert _grid(tmp_path, "--only", "votenet-2k-nd10-full-s0") in (None, 0)
+    assert "trained 3 runs, scored 2 cells" in capsys.readouterr().out
+    grid = tmp_path / "grid"
+    done = {p.stem: json.loads(p.read_text()) for p in (grid / "done").glob("*.json")}
+    assert set(done) == {"det-votenet-2k-s0", "completion-votenet-2k-nd10-full-s0", "joint-votenet-2k-nd10-full-s0"}
+    assert not any(d["resumed"] for d in done.values())
+    score = json.loads((grid / "scores" / "joint-votenet-2k-nd10-full-s0.json").read_text())
+    assert 0.0 <= score["det"] <= 1.0 and set(score["iou"]) == {"16", "32", "64"}
+    page = (tmp_path / "page.md").read_text()
+    assert page.startswith("# The paper's analysis experiments") and "`rfdnet experiments paper --scale tiny" in page
+    assert "2 of 30 cells scored" in page and "| joint training helps instance completion | 1 | not judged" in page
+    assert "| w/ joint | 35.10 |" in page  # the paper's number beside ours
+
+    detector = (grid / "runs" / "det-votenet-2k-s0" / "last.pt").stat().st_mtime_ns
+    # Killed after its last checkpoint, before its record: resumed, not started over; its score kept.
+    (grid / "done" / "joint-votenet-2k-nd10-full-s0.json").unlink()
+    assert _grid(tmp_path, "--only", "votenet-2k-nd10-full-s0") in (None, 0)
+    assert "trained 1 runs, scored 0 cells" in capsys.readouterr().out
+    assert json.loads((grid / "done" / "joint-votenet-2k-nd10-full-s0.json").read_text())["resumed"]
+    # Killed before its first checkpoint: that run again from scratch, to the same weights (so its
+    # score stands), the rest untouched.
+    completion = "completion-votenet-2k-nd10-full-s0"
+    digest = read_metadata(grid / "weights" / f"{completion}.safetensors")["sha256"]
+    for path in sorted((grid / "runs" / completion).iterdir()):
+        path.unlink()
+    (grid / "done" / f"{completion}.json").unlink()
+    assert _grid(tmp_path, "--only", "votenet-2k-nd10-full-s0") in (None, 0)
+    assert "trained 1 runs, scored 0 cells" in capsys.readouterr().out
+    assert not json.loads((grid / "done" / f"{completion}.json").read_text())["resumed"]
+    assert read_metadata(grid / "weights" / f"{completion}.safetensors")["sha256"] == digest
+    assert (grid / "runs" / "det-votenet-2k-s0" / "last.pt").stat().st_mtime_ns == detector
+
+    # Another scale in the same folder is refused with one line.
+    other = tmp_path / "other.yaml"
+    other.write_text((load_scale("tiny")[2]).read_text().replace("seeds: [0, 1]", "seeds: [0, 2]")
+                     .replace("tiny-network.yaml", str(load_scale("tiny")[2].parent / "tiny-network.yaml")))
+    assert main(["experiments", "paper", "--scale", str(other), "--out", str(grid)]) == 2
+    assert "holds a grid of another scale" in capsys.readouterr().err
+
+
+def test_training_runs_under_torchrun_with_two_gloo_ranks(tmp_path, capsys):
+    """The --scale paper path on CPU: a detector trained by `torchrun --nproc_per_node 2` (DDP, gloo)."""
+    assert _grid(tmp_path, "--only", "det-boxnet-2k-s0", "--nproc-per-node", "2", "--device", "cpu") in (None, 0)
+    assert "trained 1 runs, scored 1 cells" in capsys.readouterr().out
+    record = json.loads((tmp_path / "grid" / "done" / "det-boxnet-2k-s0.json").read_text())
+    assert record["processes"] == 2 and record["epochs"] == 1
+    assert (tmp_path / "grid" / "configs" / "det-boxnet-2k-s0.yaml").is_file()
+    assert json.loads((tmp_path / "grid" / "scores" / "det-boxnet-2k-s0.json").read_text())["run"] == "det-boxnet-2k-s0"
+
+
+def test_an_estimate_times_each_run_of_one_seed_and_trains_nothing(tmp_path, capsys, one_thread):
+    assert main(["experiments", "paper", "--scale", "tiny", "--out", str(tmp_path / "grid"), "--estimate"]) in (None, 0)
+    out = capsys.readouterr().out
+    runs, _ = plan(load_scale("tiny")[0])
+    assert all(f"{r.name}: " in out for r in runs if r.seed == 0) and "-s1: " not in out
+    assert "h for the grid's 2 seeds" in out
+    assert not (tmp_path / "grid" / "runs").exists() and (tmp_path / "grid" / "data" / "meta.json").is_file()
