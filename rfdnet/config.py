@@ -299,7 +299,7 @@ def load_config(path: str | os.PathLike) -> RfDNetConfig:
 
 
 def read_config(cls: type, path: str | os.PathLike) -> Any:
-    """Config dataclass `cls` from a YAML file of its fields (one `base:` deep, as load_config)."""
+    """Config dataclass `cls` from a YAML file of its fields (a `base:` file under it, as load_config)."""
     data = _read_yaml_with_base(Path(path), ())
     try:
         return config_from_dict(cls, data)
@@ -410,6 +410,11 @@ def config_from_dict(cls: type, data: Any, where: str = "") -> Any:
     if unknown:
         key = f"{where}.{unknown[0]}" if where else str(unknown[0])
         raise InputError(f"unknown config key {key!r}")
+    required = sorted(f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING
+                      and f.default_factory is dataclasses.MISSING and f.name not in data)
+    if required:
+        key = f"{where}.{required[0]}" if where else required[0]
+        raise InputError(f"missing config key {key!r}")
     kwargs = {}
     for name, value in data.items():
         key = f"{where}.{name}" if where else name

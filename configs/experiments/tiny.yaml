@@ -9,4 +9,4 @@ shape_epochs: 1
 lr_step_epochs: 1
 batch_size: 2
 num_workers: 0
-resolution: 16
+resolution: 32

@@ -64,10 +64,12 @@ class GridScale:
     def __post_init__(self) -> None:
         if len(self.seeds) < 1 or len(set(self.seeds)) != len(self.seeds):
             raise InputError(f"experiments: seeds must be distinct, got {list(self.seeds)}")
-        if min(self.rooms) < 1 or min(self.points) < 1 or sorted(self.points) != list(self.points):
-            raise InputError("experiments: rooms must be >= 1 each and points increasing")
-        if min(self.detection_epochs, self.shape_epochs, self.batch_size, self.lr_step_epochs) < 1:
-            raise InputError("experiments: epochs, lr_step_epochs and batch_size must be >= 1")
+        if min(self.rooms) < 1 or min(self.points) < 1 or any(a >= b for a, b in zip(self.points, self.points[1:])):
+            raise InputError("experiments: rooms must be >= 1 each and points strictly increasing")
+        if min(self.detection_epochs, self.shape_epochs, self.batch_size, self.lr_step_epochs, self.resolution) < 1:
+            raise InputError("experiments: epochs, lr_step_epochs, batch_size and resolution must be >= 1")
+        if self.num_workers < 0:
+            raise InputError(f"experiments: num_workers must be >= 0, got {self.num_workers}")
 
 
 def load_scale(name: str) -> tuple[GridScale, RfDNetConfig, Path]:
@@ -219,8 +221,7 @@ def run_grid(scale_name: str, out: str | os.PathLike, *, shape_library: str | No
         raise InputError(f"{shape_library}: no such shape library")
     paths = GridPaths(Path(out))
     runs, cells = select(*plan(scale), only)
-    _check_grid_folder(paths, scale_path, shape_library)
-    _make_rooms(paths, scale, shape_library)
+    _open_grid_folder(paths, scale, base, shape_library)
     report = GridReport(total_runs=len(runs), total_cells=len(cells))
     for run in runs:
         if not paths.done(run.name).is_file():
@@ -229,6 +230,8 @@ def run_grid(scale_name: str, out: str | os.PathLike, *, shape_library: str | No
     for cell in cells:
         if _score(cell.run, paths, scale, device):
             report.scored.append(cell.run.name)
+    if only is None:
+        report.scored += score_shipped(paths, scale, device)
     report.done_runs = sum(paths.done(r.name).is_file() for r in runs)
     report.done_cells = sum(paths.score(c.run.name).is_file() for c in cells)
     if page is not None:
@@ -261,8 +264,7 @@ def estimate_grid(scale_name: str, out: str | os.PathLike, *, shape_library: str
 
     scale, base, scale_path = load_scale(scale_name)
     paths = GridPaths(Path(out))
-    _check_grid_folder(paths, scale_path, shape_library)
-    _make_rooms(paths, scale, shape_library)
+    _open_grid_folder(paths, scale, base, shape_library)
     runs, _ = plan(dataclasses.replace(scale, seeds=scale.seeds[:1]))
     mean_sizes = mean_sizes_from_split(paths.data, "train")
     per_epoch = math.ceil(scale.rooms[0] / scale.batch_size)
@@ -286,21 +288,30 @@ def estimate_grid(scale_name: str, out: str | os.PathLike, *, shape_library: str
     return estimates
 
 
-def _check_grid_folder(paths: GridPaths, scale_path: Path, shape_library: str | None) -> None:
-    """A grid folder holds one grid: the scale and library it was started with, or nothing yet."""
+def _open_grid_folder(paths: GridPaths, scale: GridScale, base: RfDNetConfig, shape_library: str | None) -> None:
+    """A grid folder holds one grid: the scale, network and library it was started with, or nothing
+    yet. Its rooms are made (or finished) here; the folder is claimed once they exist."""
+    from rfdnet.config import config_to_dict
+
+    if paths.out.exists() and not paths.out.is_dir():
+        raise InputError(f"{paths.out}: a file; --out takes a grid folder")
     marker = paths.out / "grid.json"
-    record = {"scale": scale_path.read_text(), "shape_library": shape_library}
+    record = json.loads(json.dumps({"scale": dataclasses.asdict(scale), "network": config_to_dict(base),
+                                    "shape_library": shape_library}))
     if marker.is_file():
         try:
             old = json.loads(marker.read_text())
         except ValueError:
             raise InputError(f"{marker}: unreadable; choose another --out") from None
         if old != record:
-            raise InputError(f"{paths.out} holds a grid of another scale or shape library; choose another --out")
-        return
-    if paths.out.exists() and any(paths.out.iterdir()):
+            raise InputError(f"{paths.out} holds a grid of another scale, network or shape library; "
+                             "choose another --out")
+    elif paths.out.exists() and any(p.name != paths.data.name for p in paths.out.iterdir()):
+        # Rooms alone are a start cut short before its claim: the synth step resumes or refuses them.
         raise InputError(f"{paths.out}: not empty and not a grid of `rfdnet experiments`; choose another --out")
-    write_text(marker, json.dumps(record, indent=1) + "\n")
+    _make_rooms(paths, scale, shape_library)
+    if not marker.is_file():
+        write_text(marker, json.dumps(record, indent=1) + "\n")
 
 
 def _make_rooms(paths: GridPaths, scale: GridScale, shape_library: str | None) -> None:
@@ -335,10 +346,13 @@ def _train(run: Run, config: RfDNetConfig, paths: GridPaths, nproc_per_node: int
                    "--data", str(paths.data), "--out", str(run_dir)]
         command += ["--init", str(init)] * (init is not None) + ["--resume"] * resume
         command += ["--device", device] * (device is not None)
-        finished = subprocess.run(command, capture_output=True, text=True)
-        if finished.returncode != 0:
-            last = (finished.stderr.strip().splitlines() or ["no output"])[-1]
-            raise InputError(f"training run {run.name} failed under torchrun: {last}")
+        log = paths.out / "logs" / f"{run.name}.log"
+        log.parent.mkdir(parents=True, exist_ok=True)
+        with open(log, "a") as out:
+            code = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT).returncode
+        if code != 0:
+            ours = [line for line in log.read_text(errors="replace").splitlines() if line.startswith("rfdnet ")]
+            raise InputError(f"training run {run.name} failed under torchrun: {ours[-1] if ours else f'see {log}'}")
         epoch = config.train.epochs
     export_checkpoint(run_dir / "last.pt", paths.weights(run.name))
     record = {"run": run.name, "stage": run.stage, "epochs": epoch, "resumed": resume,
@@ -347,7 +361,25 @@ def _train(run: Run, config: RfDNetConfig, paths: GridPaths, nproc_per_node: int
 
 
 def _score(run: Run, paths: GridPaths, scale: GridScale, device: str | None) -> bool:
-    """Score a run's last epoch on the test rooms (cached by its weights file); -> whether it ran now."""
+    """Score a run's last epoch on the test rooms with the paper's method (cached by its weights);
+    -> whether it ran now."""
+    return _score_weights(paths.weights(run.name), paths.score(run.name), "paper", paths, scale, device)
+
+
+# The shipped weights beside the grid (issue 30, item 6): with the paper's method and as shipped.
+SHIPPED_CELLS = {"shipped-paper": "paper", "shipped-weights": "weights"}
+
+
+def score_shipped(paths: GridPaths, scale: GridScale, device: str | None) -> list[str]:
+    """Score the shipped weights on the grid's test rooms both ways; -> the cells scored now."""
+    from rfdnet.api import DEFAULT_WEIGHTS
+
+    return [name for name, method in SHIPPED_CELLS.items()
+            if _score_weights(DEFAULT_WEIGHTS, paths.score(name), method, paths, scale, device)]
+
+
+def _score_weights(weights: Path, cache: Path, method: str, paths: GridPaths, scale: GridScale,
+                   device: str | None) -> bool:
     from rfdnet.api import load_model
     from rfdnet.eval.protocol import assemble_metrics, score_split
     from rfdnet.pipeline import at_resolution, with_method
@@ -355,17 +387,22 @@ def _score(run: Run, paths: GridPaths, scale: GridScale, device: str | None) -> 
 
     # The weights' own digest of their tensors and settings: safetensors orders a file's header anew
     # each time it writes one, so the same weights written twice differ in bytes.
-    key = {"weights": read_metadata(paths.weights(run.name))["sha256"], "resolution": scale.resolution}
-    cache = paths.score(run.name)
+    key = {"weights": read_metadata(weights)["sha256"], "method": method, "resolution": scale.resolution}
     if cache.is_file() and json.loads(cache.read_text()).get("key") == key:
         return False
-    model = load_model(paths.weights(run.name), device=device or "cpu", precision="fp32")
-    inference = at_resolution(with_method(model.inference, "paper"), scale.resolution)
+    import torch
+
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")  # as training picks it
+    model = load_model(weights, device=device, precision="fp32")
+    inference = with_method(model.inference, method)
+    # A detector's weights carry an untrained shape branch: its meshes are not read, so the coarsest grid.
+    detector_only = list(read_metadata(weights)["stages"]) == ["detection"]
+    inference = at_resolution(inference, inference.mesh_resolution0 if detector_only else scale.resolution)
     start = time.perf_counter()
     scores = score_split(model.network, inference, paths.data, "test", protocol="reference")
     metrics = assemble_metrics(scores, "voc07", protocol="reference")
     recon = metrics["reconstruction"] or {}
-    cell = {"key": key, "run": run.name, "seconds": round(time.perf_counter() - start, 1),
+    cell = {"key": key, "run": cache.stem, "seconds": round(time.perf_counter() - start, 1),
             "det": metrics["detection"]["mAP@0.5"], "comp": metrics["completion"]["mAP@0.5"],
             "det_per_class": {name: ap["AP@0.5"] for name, ap in metrics["detection"]["per_class"].items()},
             "comp_per_class": {name: ap["AP@0.5"] for name, ap in metrics["completion"]["per_class"].items()},

@@ -37,6 +37,9 @@ PAPER = {
 }
 BACKBONE_NAMES = {"votenet": "VoteNet (ours)", "boxnet": "BoxNet", "mlcvnet": "MLCVNet",
                   "votenet_dgcnn": "VoteNet+DGCNN"}
+# The shipped weights on the grid's test rooms: what the extras and the long lineage of their
+# training bought over the grid's from-scratch w/ joint cell (one model, no seed spread).
+SHIPPED_ROWS = (("shipped weights, `--method paper`", "shipped-paper"), ("shipped weights, as shipped", "shipped-weights"))
 SKIP_NAMES = {"features": "c1 (proposal features only)", "points": "c2 (point clusters only)",
               "no_denoiser": "c3 (no denoiser)", "full": "Full"}
 
@@ -101,11 +104,16 @@ def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, c
     from rfdnet.commands.experiments import DEFAULT_DROPOUT, DEFAULT_SKIP, _count
     from rfdnet.model.precision import cpu_description
 
+    from rfdnet.commands.experiments import SHIPPED_CELLS
+
     scores: dict[str, list[dict]] = {}
     for cell in cells:
         path = paths.score(cell.run.name)
         if path.is_file():
             scores.setdefault(cell.run.name.rsplit("-s", 1)[0], []).append(json.loads(path.read_text()))
+    for shipped in SHIPPED_CELLS:
+        if paths.score(shipped).is_file():
+            scores[shipped] = [json.loads(paths.score(shipped).read_text())]
     full = scale.points[-1]
 
     def name(stage: str, backbone: str = "votenet", points: int = full, dropout: int = DEFAULT_DROPOUT,
@@ -160,12 +168,15 @@ def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, c
     claims.append(("more input points help (detection and completion)", "5",
                    combine([verdict(_stat(scores, b, m), _stat(scores, a, m)) for m in (det, comp)
                             for a, b in zip(counts, counts[1:])])))
-    best = _stat(scores, joint, comp)
-    claims.append((f"N_d = {DEFAULT_DROPOUT} is best (completion)", "6",
-                   combine([verdict(best, _stat(scores, name("joint", dropout=d), comp)) for d in (5, 30)])))
+    # Tables 6 and 7 rank both columns the same way (the paper's bold): each claim is read in each.
     order = [name("joint", skip=k) for k in ("features", "points", "no_denoiser", "full")]
-    claims.append(("Full > c3 > c2 > c1 in completion", "7",
-                   combine([verdict(_stat(scores, b, comp), _stat(scores, a, comp)) for a, b in zip(order, order[1:])])))
+    for metric, what in ((comp, "completion"), (det, "detection")):
+        best = _stat(scores, joint, metric)
+        claims.append((f"N_d = {DEFAULT_DROPOUT} is best ({what})", "6",
+                       combine([verdict(best, _stat(scores, name("joint", dropout=d), metric)) for d in (5, 30)])))
+        claims.append((f"Full > c3 > c2 > c1 in {what}", "7",
+                       combine([verdict(_stat(scores, b, metric), _stat(scores, a, metric))
+                                for a, b in zip(order, order[1:])])))
     lines += [f"| {c} | {t} | {v} |" for c, t, v in claims]
 
     lines += ["", "## Table 1: semantic instance completion, AP@0.5 (mesh IoU)", "",
@@ -174,9 +185,13 @@ def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, c
         lines.append(f"| paper, {label} | " + " | ".join(f"{v:.2f}" for v in PAPER["t1"][key]) + " |")
         per = [str(_stat(scores, cell, lambda s, c=c: s["comp_per_class"].get(c))) for c in PAPER_T1_CLASSES]
         lines.append(f"| ours, {label} | " + " | ".join(per) + f" | {_stat(scores, cell, comp)} |")
+    for label, cell in SHIPPED_ROWS:
+        per = [str(_stat(scores, cell, lambda s, c=c: s["comp_per_class"].get(c))) for c in PAPER_T1_CLASSES]
+        lines.append(f"| {label} | " + " | ".join(per) + f" | {_stat(scores, cell, comp)} |")
     lines += ["", "## Table 2: 3D detection, mAP@0.5", "", "| | paper | ours |", "|---|---:|---:|"]
     for label, cell, key in (("w/o joint", without, "without"), ("w/ joint", joint, "with")):
         lines.append(f"| {label} | {PAPER['t2'][key]:.2f} | {_stat(scores, cell, det)} |")
+    lines += [f"| {label} | | {_stat(scores, cell, det)} |" for label, cell in SHIPPED_ROWS]
     lines += ["", "## Table 3: object reconstruction, 3D IoU (matched objects, canonical frame)", "",
               "| resolution | paper w/ / w/o | ours w/ | ours w/o |", "|---|---:|---:|---:|"]
     for r in (16, 32, 64):

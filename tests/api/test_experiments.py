@@ -44,8 +44,10 @@ def test_the_grid_answers_every_table_with_two_seeds(name):
 def test_bad_scales_are_refused():
     with pytest.raises(InputError, match="seeds must be distinct"):
         GridScale(network="x", seeds=(0, 0))
-    with pytest.raises(InputError, match="points increasing"):
+    with pytest.raises(InputError, match="points strictly increasing"):
         GridScale(network="x", points=(3, 2, 1))
+    with pytest.raises(InputError, match="points strictly increasing"):
+        GridScale(network="x", points=(1, 2, 2))
     with pytest.raises(InputError, match="unknown scale 'huge'; choose one of cpu, paper, tiny"):
         load_scale("huge")
 
@@ -101,12 +103,30 @@ def test_the_grid_trains_scores_and_resumes(tmp_path, capsys, one_thread):
     assert read_metadata(grid / "weights" / f"{completion}.safetensors")["sha256"] == digest
     assert (grid / "runs" / "det-votenet-2k-s0" / "last.pt").stat().st_mtime_ns == detector
 
+    # The shipped weights beside the grid's cells, both ways (scored with the whole grid, not --only).
+    from rfdnet.commands.experiments import GridPaths, score_shipped
+    from rfdnet.commands.paper_tables import write_page
+
+    scale, _, scale_path = load_scale("tiny")
+    assert score_shipped(GridPaths(grid), scale, "cpu") == ["shipped-paper", "shipped-weights"]
+    assert score_shipped(GridPaths(grid), scale, "cpu") == []  # cached
+    write_page(tmp_path / "page.md", scale, scale_path, plan(scale)[1], GridPaths(grid), "rfdnet experiments ...")
+    rows = [line for line in (tmp_path / "page.md").read_text().splitlines() if line.startswith("| shipped weights")]
+    assert len(rows) == 4 and all("—" not in row.split("|")[-2] for row in rows)
+
     # Another scale in the same folder is refused with one line.
     other = tmp_path / "other.yaml"
     other.write_text((load_scale("tiny")[2]).read_text().replace("seeds: [0, 1]", "seeds: [0, 2]")
                      .replace("tiny-network.yaml", str(load_scale("tiny")[2].parent / "tiny-network.yaml")))
     assert main(["experiments", "paper", "--scale", str(other), "--out", str(grid)]) == 2
     assert "holds a grid of another scale" in capsys.readouterr().err
+    # A scale without its network, and a file for --out: one line each, exit 2.
+    (tmp_path / "bare.yaml").write_text("seeds: [0, 1]\n")
+    assert main(["experiments", "paper", "--scale", str(tmp_path / "bare.yaml"), "--out", str(tmp_path / "x")]) == 2
+    assert "missing config key 'network'" in capsys.readouterr().err
+    (tmp_path / "afile").write_text("mine")
+    assert main(["experiments", "paper", "--scale", "tiny", "--out", str(tmp_path / "afile")]) == 2
+    assert "a file; --out takes a grid folder" in capsys.readouterr().err and (tmp_path / "afile").read_text() == "mine"
 
 
 def test_training_runs_under_torchrun_with_two_gloo_ranks(tmp_path, capsys):
