@@ -189,7 +189,7 @@ def generate_scene(index: int, config: SynthConfig, source: ShapeSource) -> tupl
             record["scanner"] = json.loads(json.dumps(asdict(config.scanner)))
         record["room_rule"] = {"layout": config.room.layout, "loose": config.room.loose,
                                "area_per_object": config.room.area_per_object}
-        if config.randomize.room_scale != LATER_FIELDS["room_scale"]:
+        if config.randomize.room_scale != LATER_FIELDS["room_scale"] and config.room.layout == "walls":
             record["room_rule"]["side"] = list(config.room.side)
         if config.randomize.tripod_share > 0:
             record["sensor"] = config.sensor
@@ -358,7 +358,8 @@ def _params(config: SynthConfig, source: Callable[[], ShapeSource] | None, fallb
     if params["room"]["loose"] == 0.0:
         del params["room"]["loose"]
     # The sensor and its settings, only for another than the walk; the walk's live in "scanner".
-    drawn = {"tripod"} if config.randomize is not None and config.randomize.tripod_share > 0 else set()
+    drawn = {"tripod"} if (config.randomize is not None and config.randomize.tripod_share > 0
+                           and config.sensor == "walk") else set()
     for sensor in ("tripod", "fused"):
         if config.sensor != sensor and sensor not in drawn:
             del params[sensor]

@@ -62,8 +62,20 @@ class RandomizeConfig:
     def __post_init__(self) -> None:
         if not 0.0 <= self.tripod_share <= 1.0:
             raise InputError(f"randomize: tripod_share is a chance in [0, 1], got {self.tripod_share}")
-        if not 0.0 < self.room_scale[0] <= self.room_scale[1]:
-            raise InputError(f"randomize: room_scale must be a range of factors > 0, got {list(self.room_scale)}")
+        if not (0.0 <= self.stretch and 0.0 <= self.taper < 2.0 and 0.0 <= self.lean):
+            raise InputError("randomize: stretch and lean must be >= 0 and taper in [0, 2) (the warp stays one-to-one)")
+        # Each range (low, high) with low <= high; ranges drawn log-uniformly or counted must be > 0.
+        for name, low_bound in (("noise_scale", 0.0), ("outlier_fraction", None), ("views", 0), ("max_range", 0.0),
+                                ("eye_height", None), ("pitch_low", None), ("aimed", None), ("loose", None),
+                                ("area_per_object", 0.0), ("room_scale", 0.0)):
+            low, high = getattr(self, name)
+            if not low <= high or (low_bound is not None and not low > low_bound):
+                bound = f", both > {low_bound}" if low_bound is not None else ""
+                raise InputError(f"randomize: {name} must be a range [low, high] with low <= high{bound}, "
+                                 f"got {[low, high]}")
+        for name in ("outlier_fraction", "aimed", "loose"):
+            if not (0.0 <= getattr(self, name)[0] and getattr(self, name)[1] <= 1.0):
+                raise InputError(f"randomize: {name} must lie in [0, 1], got {list(getattr(self, name))}")
 
     @property
     def warps_shapes(self) -> bool:

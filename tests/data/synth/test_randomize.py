@@ -147,6 +147,10 @@ def test_room_size_and_sensor_drawn_when_asked():
     ("room_scale: [0.9, 0.5]\n", "room_scale must be a range"),
     ("tilt: 0.3\n", "unknown config key 'tilt'"),
     ("loose: 0.3\n", "expected a list"),
+    ("views: [60, 16]\n", "views must be a range [low, high] with low <= high"),
+    ("noise_scale: [0.0, 2.0]\n", "both > 0.0"),
+    ("loose: [0.0, 1.5]\n", "loose must lie in [0, 1]"),
+    ("taper: 2.5\n", "taper in [0, 2)"),
 ])
 def test_a_bad_randomize_file_is_one_line_and_exit_2(tmp_path, capsys, text, match):
     (tmp_path / "r.yaml").write_text(text)
