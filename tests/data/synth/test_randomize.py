@@ -173,3 +173,19 @@ def test_a_randomize_file_sets_the_draws_and_records_them(tmp_path):
     layout = json.loads((tmp_path / "r" / "layouts" / "synth_00000.json").read_text())
     assert layout["sensor"] == "tripod" and "scanner" not in layout
     assert 0.8 * RoomConfig().side[1] <= layout["room_rule"]["side"][1] <= 0.9 * RoomConfig().side[1]
+
+
+# meta.json and the room records of SMALL randomized with the defaults, as written before the
+# randomize file and its later fields (commit a271f55): those datasets keep their bytes.
+RANDOMIZED_SHA256 = "4a45fcd481115b75412fde45b81edd498d65708e74eb6c1d7de0341e79a6faee"
+
+
+def test_default_randomized_datasets_keep_their_bytes(tmp_path):
+    import hashlib
+
+    generate_dataset(tmp_path / "r", replace(SMALL, randomize=RandomizeConfig()), workers=1, source=BoxSource)
+    digest = hashlib.sha256()
+    for path in sorted([tmp_path / "r" / "meta.json", *(tmp_path / "r" / "layouts").glob("*.json")]):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    assert digest.hexdigest() == RANDOMIZED_SHA256
