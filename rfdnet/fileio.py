@@ -7,6 +7,7 @@ import contextlib
 import functools
 import json
 import os
+import re
 import shutil
 import tempfile
 import zipfile
@@ -49,9 +50,14 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             tmp.unlink()
 
 
+# atomic_path's names: "." + the target's stem + mkstemp's 8 random characters + ".tmp" + its suffix.
+_TEMPORARY = re.compile(r"\..+\.[a-z0-9_]{8}\.tmp(\.[^.]+)?")
+
+
 def remove_temporaries(folder: str | os.PathLike) -> list[Path]:
-    """Delete the temporary files atomic_path left in `folder` when its process was killed -> them."""
-    stale = [p for p in Path(folder).glob(".*.tmp*") if p.is_file()]
+    """Delete the temporary files atomic_path left in `folder` when its process was killed -> them.
+    Only names of atomic_path's pattern go: a user's own hidden file stays."""
+    stale = [p for p in Path(folder).iterdir() if _TEMPORARY.fullmatch(p.name) and p.is_file()]
     for path in stale:
         path.unlink()
     return stale

@@ -434,3 +434,23 @@ def test_atomic_output_dir_success_and_failure(tmp_path):
         with atomic_output_dir(fresh, force=False):
             raise RuntimeError("crash")
     assert not fresh.exists() and _siblings(out) == []
+
+
+def test_only_atomic_temporaries_are_removed(tmp_path):
+    """A killed write's temporary goes; a user's hidden files that merely look alike stay."""
+    import os
+
+    from rfdnet.fileio import atomic_path, remove_temporaries
+
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_path(tmp_path / "scene.npz") as tmp:
+            tmp.write_bytes(b"half")
+            left = tmp.with_name(tmp.name + ".kept")
+            os.link(tmp, left)  # what a SIGKILL leaves: the temporary, under atomic_path's name
+            raise KeyboardInterrupt
+    left.rename(tmp)
+    mine = [".notes.tmp.txt", ".scene.tmp.npz", ".backup.tmp", ".x.TOOLONG12.tmp.npz"]
+    for name in mine:
+        (tmp_path / name).write_text("the user's")
+    assert remove_temporaries(tmp_path) == [tmp]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(mine)

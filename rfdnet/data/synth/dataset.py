@@ -34,7 +34,7 @@ from rfdnet.data.synth.scanner import ScannerConfig, scan_room, walk_trajectory
 from rfdnet.data.synth.sources import ObjectShape, ShapeSource
 from rfdnet.data.synth.tripod import TripodConfig, scan_tripod, tripod_stations
 from rfdnet.errors import InputError
-from rfdnet.fileio import resumable_dir, write_text
+from rfdnet.fileio import remove_temporaries, resumable_dir, write_text
 
 if TYPE_CHECKING:
     from rfdnet.data.shapes.library import LibrarySource
@@ -298,8 +298,8 @@ def generate_dataset(
     for split, ids in split_scenes(config.num_scenes, config.seed, config.split_fractions).items():
         write_split(out, split, ids)
 
-    for leftover in out.glob("*/.*.tmp.*"):  # from a run killed mid-write (atomic_path names)
-        leftover.unlink()
+    for folder in (p for p in out.iterdir() if p.is_dir()):  # from a run killed mid-write
+        remove_temporaries(folder)
     ids = [scene_id(i) for i in range(config.num_scenes)]
     pending = [i for i, sid in enumerate(ids) if not scene_path(out, sid).exists()]
     with tqdm(total=len(pending), desc="rfdnet synth", unit="scene", disable=None) as bar:

@@ -106,7 +106,7 @@ def test_resume_skips_finished_scenes(dataset, tmp_path):
     done, redo = scene_path(root, "synth_00000"), scene_path(root, "synth_00001")
     before = done.stat()
     redo.unlink()
-    leftover = root / "shapes" / ".synth_00001_00.k2j4.tmp.npz"  # as a killed run leaves it
+    leftover = root / "shapes" / ".synth_00001_00.k2j4x9a_.tmp.npz"  # as a killed run leaves it
     leftover.write_bytes(b"half")
     generate_dataset(root, SMALL, workers=1, source=BoxSource)
     assert not leftover.exists()
