@@ -118,8 +118,14 @@ TRAINING = {
                            "warped, the walking camera's noise, range, height and views, the room's crowding and "
                            "up to half its objects off the walls at any heading, drawn per room; "
                            "recipes/generalize/joint-randomized.yaml)", Factors(MIXED), home="mixed"),
-    "control": Training("the control of `randomized`: the same joint stage on 576 plain mixed rooms (`rfdnet synth` "
-                        "without --randomize, same seed and sizes)", Factors(MIXED), home="mixed"),
+    "control": Training("the control of `randomized` and `layout-sensor`: the same joint stage on 576 plain mixed "
+                        "rooms (`rfdnet synth` without --randomize, same seed and sizes)", Factors(MIXED), home="mixed"),
+    "layout-sensor": Training("the shipped weights, the same joint stage on 576 rooms of `rfdnet synth --randomize "
+                              "recipes/generalize/randomize-layout-sensor.yaml` (seed 6): shapes as they are; the "
+                              "walking camera's draws; crowding 1-3.5 m² per object, up to every floor object off "
+                              "the walls at any heading, rooms 0.8-1 of the usual sides; a third of the rooms (213 "
+                              "of 600) by the tripod. The scatter rule itself and the fused sensor stay unseen",
+                              Factors(MIXED, sensors=frozenset({"walk", "tripod"})), home="mixed"),
 }
 
 

@@ -11,6 +11,12 @@
 #   rfdnet export-weights runs/joint-randomized/last.pt --out runs/joint-randomized.safetensors \
 #       --mesh-threshold 0.65 --class-mesh-thresholds 0.85,0.7,0.5,0.65,0.7,0.6,0.5,0.65 \
 #       --mesh-fit-iterations 15 --mesh-score-distance 0.04 --floor-snap-distance 0.1   # the shipped settings
+# The same stage on rooms whose layout and sensor are drawn but whose shapes are not warped
+# (bench_generalization's "layout-sensor" row; the library as the shipped recipe's, 40 distractors):
+#   rfdnet synth --out data/layoutsensor600 --scenes 600 --seed 6 --shape-library data/cad_lib40 \
+#       --cad-fraction 0.5 --randomize recipes/generalize/randomize-layout-sensor.yaml \
+#       --split-fractions 0.96,0.02,0.02 --workers 2
+#   rfdnet train ... --data data/layoutsensor600 --out runs/joint-layout-sensor, exported as above
 base: ../../configs/cpu-small.yaml
 data:
   num_points: 40000
