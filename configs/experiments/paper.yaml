@@ -7,7 +7,6 @@ points: [20000, 40000, 80000]
 seeds: [0, 1]
 detection_epochs: 240
 shape_epochs: 240
-lr_step_epochs: 80
 batch_size: 8
 num_workers: 4
 resolution: 128

@@ -6,7 +6,6 @@ points: [500, 1000, 2000]
 seeds: [0, 1]
 detection_epochs: 1
 shape_epochs: 1
-lr_step_epochs: 1
 batch_size: 2
 num_workers: 0
 resolution: 32

@@ -55,7 +55,6 @@ class GridScale:
     seeds: tuple[int, ...] = (0, 1)
     detection_epochs: int = 240
     shape_epochs: int = 240                            # completion and joint alike
-    lr_step_epochs: int = 80
     batch_size: int = 8
     num_workers: int = 4
     resolution: int = 128                              # mesh grid at scoring
@@ -66,8 +65,8 @@ class GridScale:
             raise InputError(f"experiments: seeds must be distinct, got {list(self.seeds)}")
         if min(self.rooms) < 1 or min(self.points) < 1 or any(a >= b for a, b in zip(self.points, self.points[1:])):
             raise InputError("experiments: rooms must be >= 1 each and points strictly increasing")
-        if min(self.detection_epochs, self.shape_epochs, self.batch_size, self.lr_step_epochs, self.resolution) < 1:
-            raise InputError("experiments: epochs, lr_step_epochs, batch_size and resolution must be >= 1")
+        if min(self.detection_epochs, self.shape_epochs, self.batch_size, self.resolution) < 1:
+            raise InputError("experiments: epochs, batch_size and resolution must be >= 1")
         if self.num_workers < 0:
             raise InputError(f"experiments: num_workers must be >= 0, got {self.num_workers}")
 
@@ -102,8 +101,9 @@ class Run:
             detector=dataclasses.replace(base.detector, backbone=self.backbone),
             data=dataclasses.replace(base.data, num_points=self.points),
             shape=dataclasses.replace(base.shape, num_proposals=self.dropout, skip_propagation=self.skip),
+            # The paper halves the rate every 80 of its 240 epochs: every third of each run here.
             train=dataclasses.replace(base.train, epochs=epochs, val_every=epochs, seed=self.seed,
-                                      batch_size=scale.batch_size, lr_step_epochs=scale.lr_step_epochs,
+                                      batch_size=scale.batch_size, lr_step_epochs=max(1, round(epochs / 3)),
                                       num_workers=scale.num_workers))
 
 

@@ -39,6 +39,7 @@ def test_the_grid_answers_every_table_with_two_seeds(name):
     if name == "paper":
         assert (config.data.num_points, config.shape.align_to_unit_box, config.shape.detach_boxes) == (80000, False, False)
         assert config.detector.fps == "exact" and scale.detection_epochs == 240
+        assert config.train.lr_step_epochs == 80 and run.config(base, scale).train.lr_decay == 0.5
 
 
 def test_bad_scales_are_refused():
