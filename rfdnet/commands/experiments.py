@@ -129,20 +129,19 @@ def plan(scale: GridScale) -> tuple[list[Run], list[Cell]]:
     for seed in scale.seeds:
         detectors = [(b, full) for b in BACKBONE_ORDER] + [("votenet", p) for p in scale.points[:-1]]
         for backbone, points in detectors:
-            add(Run(f"det-{backbone}-{_count(points)}-s{seed}", "detection", backbone, points, seed))
+            add(Run(run_name("detection", backbone, points, seed), "detection", backbone, points, seed))
 
         def shape_run(stage: str, backbone: str, points: int, dropout: int = DEFAULT_DROPOUT,
                       skip: str = DEFAULT_SKIP) -> Run:
-            tag = f"{backbone}-{_count(points)}-nd{dropout}-{skip}-s{seed}"
-            return Run(f"{stage}-{tag}", stage, backbone, points, seed, dropout, skip,
-                       init=f"det-{backbone}-{_count(points)}-s{seed}")
+            return Run(run_name(stage, backbone, points, seed, dropout, skip), stage, backbone, points, seed,
+                       dropout, skip, init=run_name("detection", backbone, points, seed))
 
         for backbone in BACKBONE_ORDER:
             if backbone == "votenet":
                 add(shape_run("completion", backbone, full), "t1", "t2", "t3", "t4")
                 add(shape_run("joint", backbone, full), "t1", "t2", "t3", "t4", "t5", "t6", "t7")
             else:
-                add(runs[f"det-{backbone}-{_count(full)}-s{seed}"], "t4")
+                add(runs[run_name("detection", backbone, full, seed)], "t4")
                 add(shape_run("joint", backbone, full), "t4")
         for points in scale.points[:-1]:
             add(shape_run("joint", "votenet", points), "t5")
@@ -155,8 +154,12 @@ def plan(scale: GridScale) -> tuple[list[Run], list[Cell]]:
     return list(runs.values()), [Cell(runs[name], tuple(tables)) for name, tables in cells.items()]
 
 
-def _count(points: int) -> str:
-    return f"{points // 1000}k" if points % 1000 == 0 else str(points)
+def run_name(stage: str, backbone: str, points: int, seed: int | None, dropout: int = DEFAULT_DROPOUT,
+             skip: str = DEFAULT_SKIP) -> str:
+    """A run's name, e.g. "joint-votenet-20k-nd10-full-s0"; seed None: the cell over seeds."""
+    count = f"{points // 1000}k" if points % 1000 == 0 else str(points)
+    name = f"det-{backbone}-{count}" if stage == "detection" else f"{stage}-{backbone}-{count}-nd{dropout}-{skip}"
+    return name if seed is None else f"{name}-s{seed}"
 
 
 @dataclass
@@ -217,8 +220,6 @@ def run_grid(scale_name: str, out: str | os.PathLike, *, shape_library: str | No
         check_page(Path(page))
     if nproc_per_node < 1:
         raise InputError(f"--nproc-per-node must be >= 1, got {nproc_per_node}")
-    if shape_library is not None and not Path(shape_library).is_dir():
-        raise InputError(f"{shape_library}: no such shape library")
     paths = GridPaths(Path(out))
     runs, cells = select(*plan(scale), only)
     _open_grid_folder(paths, scale, base, shape_library)
@@ -295,6 +296,8 @@ def _open_grid_folder(paths: GridPaths, scale: GridScale, base: RfDNetConfig, sh
 
     if paths.out.exists() and not paths.out.is_dir():
         raise InputError(f"{paths.out}: a file; --out takes a grid folder")
+    if shape_library is not None and not Path(shape_library).is_dir():
+        raise InputError(f"{shape_library}: no such shape library")
     marker = paths.out / "grid.json"
     record = json.loads(json.dumps({"scale": dataclasses.asdict(scale), "network": config_to_dict(base),
                                     "shape_library": shape_library}))

@@ -101,7 +101,7 @@ def check_page(page: Path) -> None:
 
 def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, command: str) -> None:
     """The page from the scored cells under paths (missing cells show —)."""
-    from rfdnet.commands.experiments import DEFAULT_DROPOUT, DEFAULT_SKIP, _count
+    from rfdnet.commands.experiments import DEFAULT_DROPOUT, DEFAULT_SKIP, run_name
     from rfdnet.model.precision import cpu_description
 
     from rfdnet.commands.experiments import SHIPPED_CELLS
@@ -110,7 +110,8 @@ def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, c
     for cell in cells:
         path = paths.score(cell.run.name)
         if path.is_file():
-            scores.setdefault(cell.run.name.rsplit("-s", 1)[0], []).append(json.loads(path.read_text()))
+            group = run_name(cell.run.stage, cell.run.backbone, cell.run.points, None, cell.run.dropout, cell.run.skip)
+            scores.setdefault(group, []).append(json.loads(path.read_text()))
     for shipped in SHIPPED_CELLS:
         if paths.score(shipped).is_file():
             scores[shipped] = [json.loads(paths.score(shipped).read_text())]
@@ -118,9 +119,7 @@ def write_page(page: str | os.PathLike, scale, scale_path: Path, cells, paths, c
 
     def name(stage: str, backbone: str = "votenet", points: int = full, dropout: int = DEFAULT_DROPOUT,
              skip: str = DEFAULT_SKIP) -> str:
-        if stage == "detection":
-            return f"det-{backbone}-{_count(points)}"
-        return f"{stage}-{backbone}-{_count(points)}-nd{dropout}-{skip}"
+        return run_name(stage, backbone, points, None, dropout, skip)
 
     det = lambda s: s["det"]  # noqa: E731
     comp = lambda s: s["comp"]  # noqa: E731
